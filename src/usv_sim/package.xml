@@ -1,0 +1,23 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>usv_sim</name>
+  <version>0.1.0</version>
+  <description>Plant simulator, scenarios, batch simulator, metrics and the usvf CLI</description>
+  <maintainer email="dev@usv-formation.invalid">usv-formation developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>usv_formation_msgs</exec_depend>
+    <exec_depend>python3-numpy</exec_depend>
+    <exec_depend>python3-yaml</exec_depend>
+    <exec_depend>python3-matplotlib</exec_depend>
+    <exec_depend>usv_guidance</exec_depend>
+    <exec_depend>usv_control</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
