@@ -8,6 +8,9 @@ object, so the nodes need no scenario loader. Encoding rules:
 * ``tuple[float, ...]`` -> a double array; ``tuple[Dataclass, ...]`` -> one array per leaf field
   (``neighbors.vessel_id``, ``neighbors.offset.bx``, ...), all of the same length;
 * ``float | None`` -> a double, with ``-1.0`` meaning None (used for limits that are > 0 when set).
+
+A missing array decodes as empty: ROS 2 parameter files cannot carry an empty list (``[]``
+loads as an unset parameter), so writers drop empty arrays.
 """
 
 from __future__ import annotations
@@ -109,7 +112,7 @@ def parameter_types(cls: type, prefix: str = "") -> dict[str, str]:
 
 
 def decode(cls: type, params: Mapping[str, Any], prefix: str = "") -> Any:
-    """Rebuild a parameter dataclass from dotted parameters (missing name -> KeyError naming it)."""
+    """Rebuild a parameter dataclass from dotted parameters (missing scalar -> KeyError naming it)."""
     hints = _hints(cls)
     kw: dict[str, Any] = {}
     for f in dataclasses.fields(cls):
@@ -118,7 +121,7 @@ def decode(cls: type, params: Mapping[str, Any], prefix: str = "") -> Any:
         if dataclasses.is_dataclass(tp):
             kw[f.name] = decode(tp, params, name + ".")
         elif elem is not None and dataclasses.is_dataclass(elem):
-            cols = {key: list(_get(params, f"{name}.{key}")) for key in _leaf_names(elem)}
+            cols = {key: list(params.get(f"{name}.{key}", ())) for key in _leaf_names(elem)}
             lengths = {len(v) for v in cols.values()}
             if len(lengths) > 1:
                 raise ValueError(f"{name}.*: arrays must have equal length, got "
@@ -126,7 +129,7 @@ def decode(cls: type, params: Mapping[str, Any], prefix: str = "") -> Any:
             n = lengths.pop() if lengths else 0
             kw[f.name] = tuple(decode(elem, {k: v[m] for k, v in cols.items()}) for m in range(n))
         elif elem is not None:
-            kw[f.name] = tuple(elem(v) for v in _get(params, name))
+            kw[f.name] = tuple(elem(v) for v in params.get(name, ()))
         elif _is_optional_float(tp):
             v = float(_get(params, name))
             kw[f.name] = None if v < 0 else v

@@ -36,7 +36,8 @@ def node_names(sc: Scenario) -> list[tuple[str, str]]:
 
 
 def _write_yaml(path: Path, node: str, flat: dict) -> Path:
-    doc = {node: {"ros__parameters": nest(flat)}}
+    # an empty list would load as an unset parameter: leave it out (decodes as empty)
+    doc = {node: {"ros__parameters": nest({k: v for k, v in flat.items() if v != []})}}
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
     os.replace(tmp, path)
