@@ -61,8 +61,11 @@ class ApfParams:
             raise ValueError(
                 f"ApfParams.R_hi must be > R_lo + eps_b = {self.R_lo + self.eps_b!r} (got {self.R_hi!r})"
             )
-        if self.inside == "clamp" and not self.R_lo + self.eps_b > 0.0:
-            raise ValueError("ApfParams.eps_b must be > 0 when R_lo = 0 and inside = 'clamp'")
+        if self.inside == "clamp" and not (self.R_lo + self.eps_b) ** 2 - self.R_lo**2 > 0.0:
+            raise ValueError(
+                f"ApfParams.eps_b must be > 0 when inside = 'clamp' (the clamp value is taken at R_lo + eps_b; "
+                f"got {self.eps_b!r})"
+            )
         if not self.Ro_lo >= 0.0:
             raise ValueError(f"ApfParams.Ro_lo must be >= 0 (got {self.Ro_lo!r})")
         if not self.rho_min > 0.0:

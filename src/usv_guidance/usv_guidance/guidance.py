@@ -355,7 +355,8 @@ class GuidanceLaw:
         self._de2 = de2
         self._c4 = 4.0 * (rh2 - rl2)
         den = de2 - rl2
-        self._ce = self._c4 * (de2 - rh2) / (den * den * den) * d_e  # (A2) coefficient at d_e, times d_e
+        # (A2) coefficient at d_e, times d_e (unused when the band is empty, eps_b = 0, inside = "zero")
+        self._ce = self._c4 * (de2 - rh2) / (den * den * den) * d_e if den > 0.0 else 0.0
         self._clamp = a.inside == "clamp"
         self._Ro_lo = float(a.Ro_lo)
         self._Ro_hi = float(a.Ro_hi)
