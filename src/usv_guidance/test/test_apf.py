@@ -207,6 +207,7 @@ def test_obstacle_gradient_position_term_is_fd_with_E_fixed(
     px, py = gx - k1 * ex, gy - k1 * ey  # the position (F_io) term alone
 
     def phi(x: float, y: float) -> float:
+        """(A3) as a function of p_i only, E/d_i fixed."""
         return obstacle_potential(x, y, xb, yb, ex, ey, apf)
 
     fx = (phi(xi + h, yi) - phi(xi - h, yi)) / (2 * h)
@@ -251,6 +252,7 @@ def test_obstacle_gradient_is_total_derivative_when_E_moves_with_p(
     ox, oy = xi - cx, yi - cy  # slot c = p_i − E/d
 
     def phi(x: float, y: float) -> float:
+        """(A3) with E/d_i = p_i − c moving with p_i."""
         return obstacle_potential(x, y, xb, yb, x - ox, y - oy, apf)
 
     gx, gy = obstacle_gradient(xi, yi, xb, yb, cx, cy, apf)

@@ -100,6 +100,7 @@ def reference_step(
     p0, v0 = np.array([p0x, p0y]), np.array([v0x, v0y])
 
     def slot(off: FormationOffset, ell: float) -> tuple[np.ndarray, np.ndarray]:
+        """(G1): (p~_id, pdot_id)."""
         pdx, pdy, vdx, vdy = off.at(t)
         if p.lead_comp:
             pdx, pdy = lead_compensated(pdx, pdy, vdx, vdy, v0x, v0y, ell)
@@ -167,6 +168,7 @@ def test_broadcast_hand_point_and_rate(x: float, y: float, psi: float, r: float,
     h = 1e-5
 
     def hand(s: float) -> Broadcast:
+        """(G2) along the motion, at time offset s."""
         return broadcast(vessel_id=3, k=7, x=x + xd * s, y=y + yd * s, psi=psi + r * s, r=r, xdot=xd,
                          ydot=yd, ell=ell, neighbor_hand=True)
 
@@ -303,6 +305,7 @@ def scenarios(draw: st.DrawFn) -> tuple[GuidanceParams, dict[str, Any]]:
     a0 = draw(st.sampled_from([0.0, 1.0])) if n_nb else 1.0
 
     def offset() -> FormationOffset:
+        """(G1): a random slot."""
         return FormationOffset(bx=draw(coord), by=draw(coord), ax=draw(st.floats(-2, 2)), ay=draw(st.floats(-2, 2)),
                                div=draw(st.floats(1.0, 40.0)), phase=draw(st.floats(-30, 30)))
 
@@ -425,6 +428,7 @@ def test_clip_flags() -> None:
     law = GuidanceLaw(p)
 
     def run(dx: float, dy: float, psi: float) -> GuidanceOutput:
+        """(G9): one fresh step with the leader at p_0 + (dx, dy)."""
         law.reset()
         return law.step(k=k, x=p0x + dx, y=p0y + dy, psi=psi, v=0.0, neighbors={}, others=[], obstacles=[])
 

@@ -10,7 +10,7 @@ per simulated run, so it inlines (G1), (A2), (A4), (A5) with per-vessel constant
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 from .apf import OBSTACLE_SKIP_DIST, ApfParams
@@ -244,7 +244,7 @@ class GuidanceOutput:
     obstacle_active: bool  #: some obstacle within Ro_hi (A4)
 
 
-def _make_output_constructor():  # type: ignore[no-untyped-def]
+def _make_output_constructor() -> Callable[..., GuidanceOutput]:
     """(G5)/(F1) output: positional constructor of the frozen GuidanceOutput that skips its kw __init__."""
     cls = GuidanceOutput
     s = tuple(getattr(cls, name).__set__ for name in cls.__slots__)  # type: ignore[attr-defined]
