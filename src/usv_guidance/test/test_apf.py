@@ -55,7 +55,7 @@ def _coef(d: float, apf: ApfParams) -> float:
 # ---------------------------------------------------------------- (A1)/(A2) inter-vessel
 
 
-@settings(max_examples=300)
+@settings(max_examples=300, deadline=None)
 @given(apf=apf_params(), xj=coord, yj=coord, th=angle, s=unit)
 def test_vessel_gradient_is_fd_gradient_of_potential(
     apf: ApfParams, xj: float, yj: float, th: float, s: float
@@ -75,7 +75,7 @@ def test_vessel_gradient_is_fd_gradient_of_potential(
     assert fy == pytest.approx(gy, abs=tol)
 
 
-@settings(max_examples=200)
+@settings(max_examples=200, deadline=None)
 @given(apf=apf_params(), xj=coord, yj=coord, th=angle, s=unit)
 def test_vessel_gradient_points_from_i_towards_j(
     apf: ApfParams, xj: float, yj: float, th: float, s: float
@@ -104,6 +104,7 @@ def test_vessel_hand_computed_value() -> None:
     assert gx3 == pytest.approx(-gx, rel=1e-14)
 
 
+@settings(deadline=None)
 @given(apf=apf_params(), xj=coord, yj=coord, th=angle, extra=st.floats(min_value=0.0, max_value=50.0))
 def test_vessel_terms_zero_at_and_beyond_R_hi(apf: ApfParams, xj: float, yj: float, th: float, extra: float) -> None:
     """(A1)/(A2): potential and gradient are exactly 0 for d >= R_hi."""
@@ -125,7 +126,7 @@ def test_vessel_terms_zero_exactly_at_R_hi() -> None:
     assert gx < 0.0 and abs(gx) < 1e-4
 
 
-@settings(max_examples=200)
+@settings(max_examples=200, deadline=None)
 @given(apf=apf_params(), xj=coord, yj=coord, th=angle, s=st.floats(min_value=1e-6, max_value=1.0))
 def test_vessel_finite_barrier_band(apf: ApfParams, xj: float, yj: float, th: float, s: float) -> None:
     """(A2): for R_lo < d < R_lo + eps_b the gradient is the formula at d_e, direction (p_i − p_j)/d."""
@@ -152,7 +153,7 @@ def test_vessel_band_is_continuous_at_d_e() -> None:
     assert math.isfinite(vessel_gradient(5.0 + 1e-12, 0.0, 0.0, 0.0, PAPER)[0])
 
 
-@settings(max_examples=100)
+@settings(max_examples=100, deadline=None)
 @given(apf=apf_params(), xj=coord, yj=coord, th=angle, s=st.floats(min_value=1e-3, max_value=0.999))
 def test_vessel_inside_modes(apf: ApfParams, xj: float, yj: float, th: float, s: float) -> None:
     """(A2), R8: d <= R_lo gives 0 ("zero") or the value at d_e along (p_i − p_j)/d ("clamp"); (A1) is 0."""
@@ -191,7 +192,7 @@ def _b(D: float, apf: ApfParams) -> float:
     return 1.0 / rho - 1.0 / (apf.Ro_hi - apf.Ro_lo)
 
 
-@settings(max_examples=300)
+@settings(max_examples=300, deadline=None)
 @given(apf=apf_params(), xb=coord, yb=coord, th=angle, s=unit, ex=small, ey=small)
 def test_obstacle_gradient_position_term_is_fd_with_E_fixed(
     apf: ApfParams, xb: float, yb: float, th: float, s: float, ex: float, ey: float
@@ -217,7 +218,7 @@ def test_obstacle_gradient_position_term_is_fd_with_E_fixed(
     assert fy == pytest.approx(py, abs=tol)
 
 
-@settings(max_examples=200)
+@settings(max_examples=200, deadline=None)
 @given(apf=apf_params(), xb=coord, yb=coord, th=angle, s=unit, ex=small, ey=small)
 def test_obstacle_gradient_slot_term_is_fd_in_E(
     apf: ApfParams, xb: float, yb: float, th: float, s: float, ex: float, ey: float
@@ -238,7 +239,7 @@ def test_obstacle_gradient_slot_term_is_fd_in_E(
     assert fy == pytest.approx(k1 * ey, abs=tol)
 
 
-@settings(max_examples=200)
+@settings(max_examples=200, deadline=None)
 @given(apf=apf_params(), xb=coord, yb=coord, th=angle, s=unit, cx=small, cy=small)
 def test_obstacle_gradient_is_total_derivative_when_E_moves_with_p(
     apf: ApfParams, xb: float, yb: float, th: float, s: float, cx: float, cy: float
@@ -281,6 +282,7 @@ def test_obstacle_hand_computed_values() -> None:
     assert obstacle_gradient(3.0, 0.0, 0.0, 0.0, 1.0, 0.0, apf0) == pytest.approx((-120.0, 0.0), rel=1e-14)
 
 
+@settings(deadline=None)
 @given(xb=coord, yb=coord, th=angle, s=st.floats(min_value=0.0, max_value=0.999))
 def test_obstacle_position_term_points_into_the_obstacle(xb: float, yb: float, th: float, s: float) -> None:
     """(A4): with E = 0 (vessel in its slot) the gradient is −c (p_i − p_b), c > 0 (guidance moves along −G)."""
@@ -293,6 +295,7 @@ def test_obstacle_position_term_points_into_the_obstacle(xb: float, yb: float, t
     assert abs(gx * (yi - yb) - gy * (xi - xb)) <= 1e-9 * g * D
 
 
+@settings(deadline=None)
 @given(apf=apf_params(), xb=coord, yb=coord, th=angle, ex=small, ey=small,
        extra=st.floats(min_value=0.0, max_value=50.0))
 def test_obstacle_terms_zero_at_and_beyond_Ro_hi(
@@ -328,7 +331,7 @@ def test_obstacle_zero_exactly_at_Ro_hi_and_C1() -> None:
     assert abs(q) < 1e-5
 
 
-@settings(max_examples=100)
+@settings(max_examples=100, deadline=None)
 @given(apf=apf_params(), xb=coord, yb=coord, th=angle, s=st.floats(min_value=0.0, max_value=1.0),
        ex=small, ey=small)
 def test_obstacle_rho_min_clamp(

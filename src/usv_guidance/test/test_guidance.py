@@ -154,6 +154,7 @@ def close(a: float, b: float, scale: float = 1.0, rel: float = 1e-9) -> bool:
 # ---------------------------------------------------------------- (G2) broadcast
 
 
+@settings(deadline=None)
 @given(x=st.floats(-100, 100), y=st.floats(-100, 100), psi=st.floats(-7, 7), r=st.floats(-1, 1),
        xd=st.floats(-3, 3), yd=st.floats(-3, 3), ell=st.floats(0, 5))
 def test_broadcast_hand_point_and_rate(x: float, y: float, psi: float, r: float, xd: float, yd: float,

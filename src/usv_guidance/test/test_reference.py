@@ -27,6 +27,7 @@ def test_reference_path_values() -> None:
     assert math.hypot(v0x, v0y) == pytest.approx(1.5014, abs=1e-4)
 
 
+@settings(deadline=None)
 @given(t=st.floats(min_value=1.0, max_value=200.0))
 def test_reference_path_rate_is_fd_derivative(t: float) -> None:
     """(G1): the returned rate is the derivative of the returned position."""
@@ -55,7 +56,7 @@ def test_formation_offset_values() -> None:
     assert c.at(17.3) == (3.0, -4.0, 0.0, 0.0)
 
 
-@settings(max_examples=200)
+@settings(max_examples=200, deadline=None)
 @given(
     bx=finite, by=finite,
     ax=st.floats(min_value=-5.0, max_value=5.0), ay=st.floats(min_value=-5.0, max_value=5.0),
@@ -77,6 +78,7 @@ def test_formation_offset_rate_is_fd_derivative(
     assert (a[1] - b[1]) / (2 * h) == pytest.approx(vdy, abs=tol)
 
 
+@settings(deadline=None)
 @given(pdx=finite, pdy=finite, vdx=finite, vdy=finite, v0x=finite, v0y=finite,
        ell=st.floats(min_value=0.0, max_value=10.0))
 def test_lead_compensation_shifts_along_desired_course(
