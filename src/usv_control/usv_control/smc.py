@@ -190,8 +190,8 @@ class QuantizedController:
         # M = [[c_u s_u, 1 - c_u sigma_Wu, 0], [c_r s_r, 0, 1 - c_r sigma_Wr]], c = dt gamma_W.
         self._Mt = np.zeros((3, 2))
         self._M = self._Mt.T
-        self._M[0, 1] = 1.0 - self._cu[10] * params.surge.sigma_W
-        self._M[1, 2] = 1.0 - self._cr[10] * params.yaw.sigma_W
+        self._M[0, 1] = 1.0 - params.dt_ctrl * params.surge.gamma_W * params.surge.sigma_W
+        self._M[1, 2] = 1.0 - params.dt_ctrl * params.yaw.gamma_W * params.yaw.sigma_W
         self._cur = 0
         self._I_u = self._I_r = 0.0
         self._alpha_u = self._alpha_r = 0.0
@@ -354,7 +354,7 @@ class QuantizedController:
         return out
 
 
-def _channel_constants(p: ChannelParams, dt: float) -> tuple:
+def _channel_constants(p: ChannelParams, dt: float) -> tuple[float | bool, ...]:
     """Per-step constants of one channel, in the order unpacked by :meth:`QuantizedController.step`."""
     return (
         p.m,
@@ -367,7 +367,7 @@ def _channel_constants(p: ChannelParams, dt: float) -> tuple:
         p.alpha_min,
         p.alpha_max,
         p.sign == "sat",
-        dt * p.gamma_W,  # index 10
+        dt * p.gamma_W,  # (C5) W gain per step; the W update itself runs in M B
         dt,
         p.I_max,
         p.o,
