@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import assume, example, given
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from usv_control.quantizer import level_limit, quantize, quantize_sat
@@ -27,6 +27,7 @@ def _on_grid(n: int, q: float, o: float) -> None:
     assert abs(q / o - n) < max(1e-9, 4 * EPS * abs(n))
 
 
+@settings(deadline=None)  # shared, loaded machine: no per-example deadline
 @given(tau=taus, o=steps)
 @example(tau=0.15, o=0.1)
 @example(tau=1e6, o=1e-3)
@@ -38,6 +39,7 @@ def test_output_on_grid_and_within_half_step(tau: float, o: float) -> None:
     assert abs(q - tau) <= o / 2 + 4 * EPS * max(abs(tau), o)
 
 
+@settings(deadline=None)  # shared, loaded machine: no per-example deadline
 @given(tau=taus, o=steps)
 def test_odd_symmetry_and_sign(tau: float, o: float) -> None:
     """(Q1): Q(-tau) = -Q(tau); the level never has the opposite sign of tau."""
@@ -48,6 +50,7 @@ def test_odd_symmetry_and_sign(tau: float, o: float) -> None:
     assert q * tau >= 0
 
 
+@settings(deadline=None)  # shared, loaded machine: no per-example deadline
 @given(tau=taus, o=steps)
 def test_equals_literal_formula_where_the_addition_is_exact(tau: float, o: float) -> None:
     """(Q1): n = sgn(tau) floor(|tau|/o + 1/2) whenever |tau|/o + 1/2 is computed without rounding."""
@@ -90,6 +93,7 @@ def test_zero() -> None:
     assert quantize_sat(0.0, 0.1, 0) == (0, 0.0, False)
 
 
+@settings(deadline=None)  # shared, loaded machine: no per-example deadline
 @given(tau=taus, o=steps, n_max=st.integers(min_value=0, max_value=10_000))
 def test_saturation(tau: float, o: float, n_max: int) -> None:
     """(Q1): levels are clipped to +-n_max; the clipped value stays on the grid; flag iff clipped."""
@@ -149,6 +153,7 @@ def test_level_limit() -> None:
             level_limit(bad, 0.1)
 
 
+@settings(deadline=None)  # shared, loaded machine: no per-example deadline
 @given(n=st.integers(min_value=1, max_value=10**7), o=st.sampled_from([0.1, 0.01, 0.05, 0.2, 0.3, 0.7, 1e-3, 2.5]))
 def test_level_limit_of_multiples(n: int, o: float) -> None:
     """(Q1): a limit that is a multiple of o (as computed in float) gives exactly that multiple."""

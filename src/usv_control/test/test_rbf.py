@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from usv_control.rbf import RbfBasis, RbfParams
@@ -56,6 +56,7 @@ def test_value_one_at_each_centre(params: RbfParams) -> None:
 
 
 @pytest.mark.parametrize("params", [SPEC, ODD], ids=["spec-5x3x3", "odd-2x4x1"])
+@settings(deadline=None)  # shared, loaded machine: no per-example deadline
 @given(u=us, v=vs, r=rs)
 def test_matches_direct_formula(params: RbfParams, u: float, v: float, r: float) -> None:
     """(C3): the separable evaluation equals the direct formula to rounding."""
@@ -65,6 +66,7 @@ def test_matches_direct_formula(params: RbfParams, u: float, v: float, r: float)
     assert np.all(h >= 0.0) and np.all(h <= 1.0)
 
 
+@settings(deadline=None)  # shared, loaded machine: no per-example deadline
 @given(u=us, v=vs, r=rs)
 def test_unrolled_path_equals_generic_path_bitwise(u: float, v: float, r: float) -> None:
     """(C3): the written-out 5x3x3 evaluation and the generic loops give the same bits."""

@@ -234,6 +234,7 @@ def test_sign_modes(sign: str, s: float, expected_sg: float) -> None:
         assert out.kappa_u == 0.0 and out.tau_u == 0.0 and out.n_u == 0
 
 
+@settings(deadline=None)  # shared, loaded machine: no per-example deadline
 @given(e=st.floats(1e-6, 10.0), alpha=st.floats(0.2, 3.0), sign=st.sampled_from(["sgn", "sat"]))
 def test_tau_opposes_positive_s(e: float, alpha: float, sign: str) -> None:
     """(C4): s > 0, F_hat = 0, u_dc_dot = 0 (I = 0) give tau < 0, and s < 0 gives tau > 0."""
