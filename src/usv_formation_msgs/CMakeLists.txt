@@ -8,6 +8,14 @@ find_package(std_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/VesselState.msg"
+  "msg/NeighborBroadcast.msg"
+  "msg/GuidanceCommand.msg"
+  "msg/QuantizedInput.msg"
+  "msg/ControllerDiagnostics.msg"
+  "msg/FormationReference.msg"
+  "msg/Obstacles.msg"
+  "msg/Contacts.msg"
+  "msg/RunEvent.msg"
   DEPENDENCIES builtin_interfaces std_msgs
 )
 

@@ -1,0 +1,16 @@
+# What vessel `vessel_id` senses at control step k (radar/AIS, spec R27): the other vessels and
+# the obstacles within the sensor range (scenario key sensing.range; unlimited by default).
+# Published by the plant; the guidance node takes its repulsion inputs (A2), (A4) from it.
+# Order: vessels by ascending id, obstacles in scenario order.
+
+# header.stamp: t_k (sim time); header.frame_id: Earth frame.
+std_msgs/Header header
+
+uint32 vessel_id     # the sensing vessel, 1-based
+uint64 k             # control-step index
+
+uint32[] ids         # other vessels in range, 1-based
+float64[] x          # their positions along Earth x [m]
+float64[] y          # their positions along Earth y [m]
+float64[] obstacle_x # obstacles in range, Earth x [m]
+float64[] obstacle_y # obstacles in range, Earth y [m]
