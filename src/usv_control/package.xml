@@ -9,7 +9,10 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>usv_formation_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
     <exec_depend>python3-numpy</exec_depend>
+    <exec_depend>usv_guidance</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -9,6 +9,10 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>usv_formation_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
     <exec_depend>python3-numpy</exec_depend>
     <exec_depend>python3-yaml</exec_depend>
     <exec_depend>python3-matplotlib</exec_depend>
