@@ -2,11 +2,39 @@
 
 from __future__ import annotations
 
+import itertools
+import os
 import sys
 from pathlib import Path
+
+import pytest
 
 _ROOT = Path(__file__).resolve().parent
 for _pkg in ("usv_guidance", "usv_control", "usv_sim"):
     _p = str(_ROOT / "src" / _pkg)
     if _p not in sys.path:
         sys.path.insert(0, _p)
+
+
+_DOMAIN_COUNTER = itertools.count()
+
+
+@pytest.fixture
+def ros_domain() -> int:
+    """A ROS_DOMAIN_ID for one test (0..101), distinct from the other tests of this run.
+
+    Base: ROS_DOMAIN_ID of the run (test.sh picks one per run); each test gets the next id, so
+    consecutive tests never see each other's late messages. Discovery stays on localhost.
+    """
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    base = int(os.environ.get("USVF_TEST_DOMAIN_BASE", os.environ.get("ROS_DOMAIN_ID", "0")))
+    return (base + 1 + next(_DOMAIN_COUNTER)) % 102
+
+
+@pytest.fixture
+def ros_env(ros_domain: int) -> dict[str, str]:
+    """Environment for child processes of one test: localhost discovery and the test's domain."""
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_DOMAIN_ID"] = str(ros_domain)
+    return env
