@@ -66,12 +66,11 @@ def simulate(sc: Scenario, *, steps: int | None = None, progress: ProgressFn | N
     nh = sc.guidance.neighbor_hand
     dt = sc.sim.dt_ctrl
 
-    states = np.empty((K + 1, N, 6))
-    pdot = np.empty((K + 1, N, 2))
+    x_rows: list[tuple] = []
+    v_rows: list[list] = []
     g_rows: list[tuple] = []
     c_rows: list[tuple] = []
     ci_rows: list[tuple] = []
-    F_rows: list[tuple] = []
     g_get = attrgetter(*_G_FIELDS)
     c_get = attrgetter(*_C_FIELDS)
     ci_get = attrgetter(*_C_INT_FIELDS)
@@ -80,25 +79,33 @@ def simulate(sc: Scenario, *, steps: int | None = None, progress: ProgressFn | N
     for k in range(K + 1):
         xs = plant.states
         vg = plant.ground_velocities()
-        states[k] = xs
-        pdot[k] = vg
+        x_rows.append(tuple(xs))
+        v_rows.append(vg)
         if k == K:
             break
         gouts, couts = step_fleet(k, xs, vg, laws, obstacles, rng, nh)
-        for i in range(N):
-            g_rows.append(g_get(gouts[i]))
-            c_rows.append(c_get(couts[i]))
-            ci_rows.append(ci_get(couts[i]))
-            _, _, _, u, v, r = xs[i]
-            hull = plant.hulls[i]
-            f_u, _, f_r = hydrodynamics(u, v, r, hull)
-            F_rows.append((f_u / hull.m_u, f_r / hull.m_r))
+        for g, c in zip(gouts, couts):
+            g_rows.append(g_get(g))
+            c_rows.append(c_get(c))
+            ci_rows.append(ci_get(c))
         plant.advance([c.Q_u for c in couts], [c.Q_r for c in couts])
         if progress is not None and (k + 1) % every == 0:
             progress(k + 1, K)
 
+    states = np.array(x_rows, dtype=float).reshape(K + 1, N, 6)
+    pdot = np.array(v_rows, dtype=float).reshape(K + 1, N, 2)
     return _assemble(K=K, N=N, dt=dt, states=states, pdot=pdot, g_rows=g_rows, c_rows=c_rows,
-                     ci_rows=ci_rows, F_rows=F_rows, ref=ref, offsets=offsets)
+                     ci_rows=ci_rows, F=true_dynamics(states[:K], plant.hulls), ref=ref, offsets=offsets)
+
+
+def true_dynamics(states: np.ndarray, hulls) -> np.ndarray:
+    """(K, N, 2) true f_u/m_u and f_r/m_r at the measured states (for metric M8 only)."""
+    F = np.empty(states.shape[:2] + (2,))
+    for i, hull in enumerate(hulls):
+        f_u, _, f_r = hydrodynamics(states[:, i, 3], states[:, i, 4], states[:, i, 5], hull)
+        F[:, i, 0] = f_u / hull.m_u
+        F[:, i, 1] = f_r / hull.m_r
+    return F
 
 
 def step_fleet(k: int, xs: list, vg: list, laws: FleetLaws, obstacles: list[tuple[float, float]],
@@ -136,7 +143,7 @@ def reference_series(t: np.ndarray, ref, offsets) -> tuple[np.ndarray, np.ndarra
     return p0, p0dot, pd
 
 
-def _assemble(*, K: int, N: int, dt: float, states, pdot, g_rows, c_rows, ci_rows, F_rows, ref,
+def _assemble(*, K: int, N: int, dt: float, states, pdot, g_rows, c_rows, ci_rows, F, ref,
               offsets) -> RunRecord:
     """Turn the per-step output tuples into a :class:`RunRecord`."""
     t = np.arange(K + 1) * dt
@@ -144,7 +151,6 @@ def _assemble(*, K: int, N: int, dt: float, states, pdot, g_rows, c_rows, ci_row
     G = np.array(g_rows, dtype=float).reshape(K, N, len(_G_FIELDS))
     C = np.array(c_rows, dtype=float).reshape(K, N, len(_C_FIELDS))
     CI = np.array(ci_rows, dtype=np.int64).reshape(K, N, 2)
-    F = np.array(F_rows, dtype=float).reshape(K, N, 2)
     g = {name: G[:, :, n] for n, name in enumerate(_G_FIELDS)}
     c = {name: C[:, :, n] for n, name in enumerate(_C_FIELDS)}
     return RunRecord(

@@ -94,46 +94,82 @@ def ground_velocity(state: State, cur: Current) -> tuple[float, float]:
 def rk4_step(state: State, Q_u: float, Q_r: float, t: float, h: float, hull: HullParams,
              dist: Disturbance, cur: Current) -> State:
     """Classical RK4 of Eqs. (P1)-(P2) over [t, t + h] with Q(tau) held (spec §8 step 12)."""
+    return _rk4(state, Q_u, Q_r, h, _hull_constants(hull, dist, cur), _wave_phases(t, h))
+
+
+def _hull_constants(hull: HullParams, dist: Disturbance, cur: Current) -> tuple[float, ...]:
+    """The constants of one vessel's RK4 step, in the order _rk4 unpacks them."""
+    return (hull.m_u, hull.m_v, hull.m_r, hull.X_uuu, hull.X_uu, hull.X_u, hull.m_23, hull.N_rr,
+            hull.N_r, hull.N_vr, hull.Y_v, hull.Y_vv, hull.Y_rv, cur.vx, cur.vy, dist.A_u, dist.A_v,
+            dist.A_r)
+
+
+def _wave_phases(t: float, h: float) -> tuple[float, float, float, float, float, float]:
+    """sin and cos of the three RK4 stage times t, t + h/2, t + h (shared by every vessel)."""
+    th, t2 = t + 0.5 * h, t + h
+    return (math.sin(t), math.cos(t), math.sin(th), math.cos(th), math.sin(t2), math.cos(t2))
+
+
+def _rk4(state: State, Q_u: float, Q_r: float, h: float, consts: tuple[float, ...],
+         phases: tuple[float, float, float, float, float, float]) -> State:
+    """RK4 of Eqs. (P1)-(P2) with the four stages inlined (the simulator's hottest loop)."""
     x, y, psi, u, v, r = state
-    # Inlined four stages: this is the simulator's hottest loop.
-    mu, mv, mr = hull.m_u, hull.m_v, hull.m_r
-    X3, X2, X1, m23 = hull.X_uuu, hull.X_uu, hull.X_u, hull.m_23
-    Nrr, Nr, Nvr = hull.N_rr, hull.N_r, hull.N_vr
-    Yv, Yvv, Yrv = hull.Y_v, hull.Y_vv, hull.Y_rv
-    cx, cy = cur.vx, cur.vy
-    Au, Av, Ar = dist.A_u, dist.A_v, dist.A_r
+    mu, mv, mr, X3, X2, X1, m23, Nrr, Nr, Nvr, Yv, Yvv, Yrv, cx, cy, Au, Av, Ar = consts
+    s0, c0, s1, c1, s2, c2 = phases
     cos, sin = math.cos, math.sin
-    th = t + 0.5 * h
-    s0, c0 = sin(t), cos(t)
-    s1, c1 = sin(th), cos(th)
-    s2, c2 = sin(t + h), cos(t + h)
     # wave forces at the three stage times
     wu0, wv0, wr0 = Q_u + Au * s0, Av * c0, Q_r + Ar * (s0 + c0)
     wu1, wv1, wr1 = Q_u + Au * s1, Av * c1, Q_r + Ar * (s1 + c1)
     wu2, wv2, wr2 = Q_u + Au * s2, Av * c2, Q_r + Ar * (s2 + c2)
     dmv = mu - mv
-
-    def f(ps: float, uu: float, vv: float, rr: float, wu: float, wv: float, wr: float
-          ) -> tuple[float, float, float, float, float, float]:
-        c, s = cos(ps), sin(ps)
-        au, av, ar = abs(uu), abs(vv), abs(rr)
-        return (uu * c - vv * s + cx, uu * s + vv * c + cy, rr,
-                (-X3 * uu * uu * uu - X2 * au * uu - X1 * uu + mv * vv * rr + m23 * rr * rr + wu) / mu,
-                (-mu * uu * rr - (Yv + Yvv * av + Yrv * ar) * vv + wv) / mv,
-                (-Nrr * ar * rr - Nr * rr + Nvr * av * rr + dmv * uu * vv - m23 * uu * rr + wr) / mr)
-
     hh = 0.5 * h
-    k1 = f(psi, u, v, r, wu0, wv0, wr0)
-    k2 = f(psi + hh * k1[2], u + hh * k1[3], v + hh * k1[4], r + hh * k1[5], wu1, wv1, wr1)
-    k3 = f(psi + hh * k2[2], u + hh * k2[3], v + hh * k2[4], r + hh * k2[5], wu1, wv1, wr1)
-    k4 = f(psi + h * k3[2], u + h * k3[3], v + h * k3[4], r + h * k3[5], wu2, wv2, wr2)
+
+    # stage 1 at (t, state)
+    c, s = cos(psi), sin(psi)
+    au, av, ar = abs(u), abs(v), abs(r)
+    k1x = u * c - v * s + cx
+    k1y = u * s + v * c + cy
+    k1p = r
+    k1u = (-X3 * u * u * u - X2 * au * u - X1 * u + mv * v * r + m23 * r * r + wu0) / mu
+    k1v = (-mu * u * r - (Yv + Yvv * av + Yrv * ar) * v + wv0) / mv
+    k1r = (-Nrr * ar * r - Nr * r + Nvr * av * r + dmv * u * v - m23 * u * r + wr0) / mr
+    # stage 2 at t + h/2
+    ps, uu, vv, rr = psi + hh * k1p, u + hh * k1u, v + hh * k1v, r + hh * k1r
+    c, s = cos(ps), sin(ps)
+    au, av, ar = abs(uu), abs(vv), abs(rr)
+    k2x = uu * c - vv * s + cx
+    k2y = uu * s + vv * c + cy
+    k2p = rr
+    k2u = (-X3 * uu * uu * uu - X2 * au * uu - X1 * uu + mv * vv * rr + m23 * rr * rr + wu1) / mu
+    k2v = (-mu * uu * rr - (Yv + Yvv * av + Yrv * ar) * vv + wv1) / mv
+    k2r = (-Nrr * ar * rr - Nr * rr + Nvr * av * rr + dmv * uu * vv - m23 * uu * rr + wr1) / mr
+    # stage 3 at t + h/2
+    ps, uu, vv, rr = psi + hh * k2p, u + hh * k2u, v + hh * k2v, r + hh * k2r
+    c, s = cos(ps), sin(ps)
+    au, av, ar = abs(uu), abs(vv), abs(rr)
+    k3x = uu * c - vv * s + cx
+    k3y = uu * s + vv * c + cy
+    k3p = rr
+    k3u = (-X3 * uu * uu * uu - X2 * au * uu - X1 * uu + mv * vv * rr + m23 * rr * rr + wu1) / mu
+    k3v = (-mu * uu * rr - (Yv + Yvv * av + Yrv * ar) * vv + wv1) / mv
+    k3r = (-Nrr * ar * rr - Nr * rr + Nvr * av * rr + dmv * uu * vv - m23 * uu * rr + wr1) / mr
+    # stage 4 at t + h
+    ps, uu, vv, rr = psi + h * k3p, u + h * k3u, v + h * k3v, r + h * k3r
+    c, s = cos(ps), sin(ps)
+    au, av, ar = abs(uu), abs(vv), abs(rr)
+    k4x = uu * c - vv * s + cx
+    k4y = uu * s + vv * c + cy
+    k4p = rr
+    k4u = (-X3 * uu * uu * uu - X2 * au * uu - X1 * uu + mv * vv * rr + m23 * rr * rr + wu2) / mu
+    k4v = (-mu * uu * rr - (Yv + Yvv * av + Yrv * ar) * vv + wv2) / mv
+    k4r = (-Nrr * ar * rr - Nr * rr + Nvr * av * rr + dmv * uu * vv - m23 * uu * rr + wr2) / mr
     h6 = h / 6.0
-    return (x + h6 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
-            y + h6 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
-            psi + h6 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
-            u + h6 * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
-            v + h6 * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4]),
-            r + h6 * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5]))
+    return (x + h6 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x),
+            y + h6 * (k1y + 2.0 * k2y + 2.0 * k3y + k4y),
+            psi + h6 * (k1p + 2.0 * k2p + 2.0 * k3p + k4p),
+            u + h6 * (k1u + 2.0 * k2u + 2.0 * k3u + k4u),
+            v + h6 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v),
+            r + h6 * (k1r + 2.0 * k2r + 2.0 * k3r + k4r))
 
 
 class FleetPlant:
@@ -152,6 +188,7 @@ class FleetPlant:
         self.dt_ctrl = float(dt_ctrl)
         self.dt_plant = float(dt_plant)
         self.n_sub = int(round(n_sub))
+        self._consts = tuple(_hull_constants(h, disturbance, current) for h in self.hulls)
         self._initial: tuple[State, ...] = tuple(tuple(map(float, s)) for s in initial)  # type: ignore[misc]
         self.states: list[State] = list(self._initial)
         self.k = 0
@@ -180,12 +217,12 @@ class FleetPlant:
             raise ValueError(f"FleetPlant.advance: need {self.N} inputs per channel")
         t_k = self.k * self.dt_ctrl
         h = self.dt_plant
-        dist, cur = self.disturbance, self.current
+        phases = [_wave_phases(t_k + m * h, h) for m in range(self.n_sub)]
         states = self.states
-        for i, hull in enumerate(self.hulls):
+        for i, consts in enumerate(self._consts):
             s = states[i]
             qu, qr = float(Q_u[i]), float(Q_r[i])
-            for m in range(self.n_sub):
-                s = rk4_step(s, qu, qr, t_k + m * h, h, hull, dist, cur)
+            for ph in phases:
+                s = _rk4(s, qu, qr, h, consts, ph)
             states[i] = s
         self.k += 1
