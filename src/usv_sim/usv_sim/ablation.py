@@ -8,6 +8,8 @@ import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
+
+from .atomic import write_text
 from typing import IO, Sequence
 
 
@@ -125,10 +127,6 @@ def run_ablation(scenario: str, out: Path, *, jobs: int = 2, extra: Sequence[str
             stream.write(f"ablation {done}/{len(lines)}: {lines[n].name} done\n")
             stream.flush()
     table = [r for r in rows if r is not None]
-    tmp = out / "ablation.json.tmp"
-    tmp.write_text(json.dumps(table, indent=2, allow_nan=False))
-    os.replace(tmp, out / "ablation.json")
-    tmp = out / "ablation.md.tmp"
-    tmp.write_text(markdown_table(table))
-    os.replace(tmp, out / "ablation.md")
+    write_text(out / "ablation.json", json.dumps(table, indent=2, allow_nan=False))
+    write_text(out / "ablation.md", markdown_table(table))
     return table

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import os
 import sys
@@ -61,7 +60,7 @@ def run_sim(sc, out: Path, *, figures: bool = True, progress: Callable[[int, int
             steps: int | None = None) -> dict:
     """Simulate in-process and write metrics.json, timeseries.npz, scenario.yaml and figures/ to ``out``."""
     from .batch import simulate
-    from .metrics import MetricsConfig, compute_metrics, timeseries_extras, write_metrics
+    from .metrics import MetricsConfig, compute_metrics, write_metrics
     from .scenario import dump_scenario
 
     out.mkdir(parents=True, exist_ok=True)
@@ -83,15 +82,16 @@ def run_sim(sc, out: Path, *, figures: bool = True, progress: Callable[[int, int
 
 def _save_timeseries(rec, cfg, path: Path) -> None:
     """timeseries.npz: every RunRecord field plus pair/obstacle distances and formation errors."""
+    from dataclasses import fields
+
     import numpy as np
 
-    from dataclasses import fields
+    from .atomic import atomic_path
     from .metrics import timeseries_extras
     data = {f.name: getattr(rec, f.name) for f in fields(rec)}
     data.update(timeseries_extras(rec, cfg))
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez_compressed(tmp, **data)
-    os.replace(tmp, path)
+    with atomic_path(path, suffix=".npz") as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(fh, **data)
 
 
 def _summary(metrics: dict) -> str:

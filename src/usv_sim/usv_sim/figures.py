@@ -7,8 +7,6 @@ obstacles (including none). Long time series are thinned for plotting only (see 
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -26,6 +24,7 @@ from usv_sim.metrics import (  # noqa: E402
     pair_distances,
 )
 from usv_sim.record import RunRecord  # noqa: E402
+from usv_sim.atomic import atomic_path  # noqa: E402
 
 DPI = 110
 #: at most about this many points per plotted line (thinning for speed only).
@@ -100,18 +99,8 @@ def _label(i: int) -> str:
 def _save(fig, path: Path) -> Path:
     """Save atomically as PNG and close the figure."""
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png.tmp", dir=path.parent)
-        os.close(fd)
-        try:
+        with atomic_path(path, suffix=".png") as tmp:
             fig.savefig(tmp, dpi=DPI, format="png")
-            os.chmod(tmp, 0o644)
-            os.replace(tmp, path)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-            raise
     finally:
         plt.close(fig)
     return path

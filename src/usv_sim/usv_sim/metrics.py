@@ -16,14 +16,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from usv_sim.atomic import write_text
 from usv_sim.record import RunRecord
 
 #: tolerance used when selecting window rows by time (absorbs t_k = k dt rounding).
@@ -430,20 +429,5 @@ def compute_metrics(rec: RunRecord, cfg: MetricsConfig) -> dict:
 
 
 def write_metrics(metrics: dict, path: Path | str) -> None:
-    """Write ``metrics`` as JSON (indent 2, no NaN) atomically: temp file in the same dir, then
-    ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(metrics, indent=2, allow_nan=False) + "\n"
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    """Write ``metrics`` as JSON (indent 2, no NaN) atomically."""
+    write_text(Path(path), json.dumps(metrics, indent=2, allow_nan=False) + "\n")

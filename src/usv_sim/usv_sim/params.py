@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import yaml
@@ -10,6 +9,7 @@ import yaml
 from usv_guidance.paramcodec import encode, nest
 
 from . import fleet
+from .atomic import write_text
 from .scenario import Scenario, dump_scenario
 
 
@@ -38,10 +38,7 @@ def node_names(sc: Scenario) -> list[tuple[str, str]]:
 def _write_yaml(path: Path, node: str, flat: dict) -> Path:
     # an empty list would load as an unset parameter: leave it out (decodes as empty)
     doc = {node: {"ros__parameters": nest({k: v for k, v in flat.items() if v != []})}}
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
-    os.replace(tmp, path)
-    return path
+    return write_text(path, yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
 
 
 def write_params(sc: Scenario, out: Path) -> list[Path]:
