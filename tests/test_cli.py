@@ -107,3 +107,18 @@ def test_params_files_load_into_ros_nodes(tmp_path, ros_domain):
             node.destroy_node()
         finally:
             rclpy.try_shutdown(context=ctx)
+
+
+def test_ablation_table_machinery(tmp_path):
+    """Two lines of spec §13.3 on a short run: table written with ours beside the spec's figures."""
+    from usv_sim.ablation import ABLATIONS, run_ablation
+    import io
+    lines = [ABLATIONS[0], ABLATIONS[1]]
+    table = run_ablation("default", tmp_path, jobs=2, extra=("sim.T=3.0", "metrics.ss_window=3.0"),
+                         stream=io.StringIO(), lines=lines)
+    assert [r["name"] for r in table] == ["baseline", "C1 degree_normalize off"]
+    md = (tmp_path / "ablation.md").read_text()
+    assert "baseline" in md and "degree_normalize" in md
+    rows = json.loads((tmp_path / "ablation.json").read_text())
+    assert rows[0]["spec"]["min_pair"] == 5.64 and isinstance(rows[0]["verdict_match"], bool)
+    assert (tmp_path / rows[1]["run_dir"] / "metrics.json").exists()
