@@ -20,5 +20,9 @@ setup(
     description="Plant simulator, scenarios, batch simulator, metrics and the usvf CLI",
     license="Apache-2.0",
     tests_require=["pytest"],
-    entry_points={"console_scripts": ["usvf = usv_sim.cli:main"]},
+    entry_points={"console_scripts": [
+        "usvf = usv_sim.cli:main",
+        "plant_node = usv_sim.plant_node:main",
+        "usvf_host = usv_sim.hosts:main",
+    ]},
 )

@@ -1,0 +1,275 @@
+"""Several nodes of the system in one process on one executor (``usvf run --isolation vessel|single``).
+
+* ``vessel`` host: the guidance and controller node of one vessel;
+* ``single`` host: the plant and every vessel's guidance and controller node.
+
+Each node is built with its own parameters, exactly as a separate process would get them:
+``cli_args = ['--ros-args', '-r', '__ns:=/usv<i>', '--params-file', <its usvf params file>,
+'-p', 'mode:=...', ...]``. All nodes share one Context and one executor (EventsExecutor by
+default; it costs about a third of a SingleThreadedExecutor's CPU per message here).
+
+The host ends when one of its nodes finishes (``exit_code`` set, or SystemExit raised in a
+callback), when the plant reports DONE (the host's watcher sees the RunEvent), or on a FATAL
+event. Exit codes: 0 done, 2 bad parameters, 3 FATAL, 1 an unexpected exception, 130 interrupted.
+
+Usage::
+
+    python -m usv_sim.hosts vessel --vessel 2 --params DIR [--mode lockstep] [--step-timeout 30]
+    python -m usv_sim.hosts single --params DIR [--executor events|single]
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import time
+import traceback
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import rclpy
+import yaml
+from rclpy.context import Context
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from usv_formation_msgs.msg import RunEvent
+from usv_guidance import ros_common as rc
+from usv_guidance.ros_common import ParameterError
+
+from .plant_node import EXIT_FATAL, EXIT_INTERRUPTED, EXIT_OK, EXIT_PARAMS, PlantNode
+
+log = logging.getLogger("usvf.hosts")
+EXIT_ERROR = 1
+EXECUTORS = ("events", "single")
+
+
+def node_cli_args(params_file: Path | str, *, namespace: str | None = None, mode: str = rc.LOCKSTEP,
+                  step_timeout: float | None = None, extra: Sequence[str] = ()) -> list[str]:
+    """The ``--ros-args`` of one node: its namespace, params file, mode, step timeout, sim time (lockstep)."""
+    args = ["--ros-args"]
+    if namespace:
+        args += ["-r", f"__ns:={namespace}"]
+    args += ["--params-file", str(params_file), "-p", f"mode:={mode}"]
+    if step_timeout is not None:
+        args += ["-p", f"step_timeout:={float(step_timeout)!r}"]
+    if mode == rc.LOCKSTEP:
+        args += ["-p", "use_sim_time:=true"]
+    return args + list(extra)
+
+
+def num_vessels(params_dir: Path) -> int:
+    """N, from the guidance params files usvf params wrote."""
+    n = 0
+    while (params_dir / f"usv{n + 1}_guidance.yaml").exists():
+        n += 1
+    if n == 0:
+        raise ParameterError(f"{params_dir}: no usv1_guidance.yaml (write it with `usvf params SCENARIO --out DIR`)")
+    return n
+
+
+def _node_classes() -> tuple[type, type]:
+    from usv_control.controller_node import ControllerNode
+    from usv_guidance.guidance_node import GuidanceNode
+    return GuidanceNode, ControllerNode
+
+
+NodeFactory = Callable[..., Node]
+
+
+def vessel_nodes(i: int, params_dir: Path, *, context: Context, mode: str, step_timeout: float | None,
+                 factories: tuple[NodeFactory, NodeFactory] | None = None, **node_kwargs: Any) -> list[Node]:
+    """Guidance and controller node of vessel i (1-based), each with its own params file."""
+    G, C = factories if factories is not None else _node_classes()
+    ns = rc.ns(i)
+    extra = ["-p", f"num_vessels:={num_vessels(params_dir)}"]
+    g = G(context=context, use_global_arguments=False, **node_kwargs,
+          cli_args=node_cli_args(params_dir / f"usv{i}_guidance.yaml", namespace=ns, mode=mode,
+                                 step_timeout=step_timeout, extra=extra))
+    c = C(context=context, use_global_arguments=False, **node_kwargs,
+          cli_args=node_cli_args(params_dir / f"usv{i}_controller.yaml", namespace=ns, mode=mode,
+                                 step_timeout=step_timeout, extra=extra))
+    return [g, c]
+
+
+def plant_node(params_dir: Path, *, context: Context, mode: str, step_timeout: float | None,
+               plant_args: Sequence[str] = (), **node_kwargs: Any) -> PlantNode:
+    """The plant, with DIR/plant.yaml."""
+    return PlantNode(context=context, use_global_arguments=False, **node_kwargs,
+                     cli_args=node_cli_args(params_dir / "plant.yaml", mode=mode, step_timeout=step_timeout,
+                                            extra=plant_args))
+
+
+class HostWatcher(Node):
+    """Ends the host on the plant's DONE or on any FATAL RunEvent (``exit_code``)."""
+
+    def __init__(self, name: str, own: Sequence[str], **kw: Any) -> None:
+        super().__init__(name, **kw)
+        self.own = set(own)
+        self.exit_code: int | None = None
+        self.reason = ""
+        self.create_subscription(RunEvent, rc.EVENTS, self._on_event, rc.event_qos())
+
+    def _on_event(self, msg: RunEvent) -> None:
+        if self.exit_code is not None:
+            return
+        if msg.level == RunEvent.DONE:
+            self.exit_code, self.reason = EXIT_OK, f"DONE from {msg.node}"
+        elif msg.level == RunEvent.FATAL:
+            who = "own node" if msg.node in self.own else "another node"
+            self.exit_code, self.reason = EXIT_FATAL, f"FATAL from {who} {msg.node}: {msg.text}"
+
+
+def make_executor(kind: str, context: Context) -> Any:
+    """An EventsExecutor (``events``) or a SingleThreadedExecutor (``single``) on ``context``."""
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    if kind == "single":
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor(context=context)
+    raise ValueError(f"executor: one of {', '.join(EXECUTORS)}, got {kind!r}")
+
+
+def wait_all_acked(nodes: Sequence[Node], timeout_s: float = 5.0) -> bool:
+    """Block until every publisher of ``nodes`` had its samples acknowledged (before exiting)."""
+    from rclpy.duration import Duration
+    deadline = time.monotonic() + timeout_s
+    ok = True
+    for n in nodes:
+        for pub in list(n.publishers):
+            left = max(0.0, deadline - time.monotonic())
+            try:
+                ok = pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and ok
+            except Exception:  # noqa: BLE001 - a destroyed publisher: nothing to wait for
+                pass
+    return ok
+
+
+def spin_host(executor: Any, nodes: Sequence[Node], *, context: Context, poll_s: float = 0.1,
+              linger_s: float = 0.3, stop: Callable[[], bool] = lambda: False) -> tuple[int, str]:
+    """Spin until a node finishes; (exit code, reason). SystemExit of a callback ends the host too."""
+    logger = rclpy.logging.get_logger("usvf_host")
+    code: int | None = None
+    reason = ""
+    try:
+        while rclpy.ok(context=context) and not stop():
+            for n in nodes:
+                c = getattr(n, "exit_code", None)
+                if c is not None:
+                    code = int(c)
+                    reason = getattr(n, "exit_reason", "") or getattr(n, "reason", "") or n.get_fully_qualified_name()
+                    break
+            if code is not None:
+                break
+            executor.spin_once(timeout_sec=poll_s)
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else EXIT_ERROR
+        reason = f"SystemExit({exc.code!r}) in a callback"
+    except KeyboardInterrupt:
+        return EXIT_INTERRUPTED, "interrupted"
+    except rclpy.executors.ExternalShutdownException:
+        return EXIT_INTERRUPTED, "context shut down"
+    except Exception:  # noqa: BLE001 - a bug in a node: report it, end with 1
+        logger.fatal("unexpected exception in a callback:\n" + traceback.format_exc())
+        return EXIT_ERROR, "exception in a callback"
+    if code is None:
+        return EXIT_INTERRUPTED, "interrupted"
+    t_end = time.monotonic() + linger_s
+    try:
+        while rclpy.ok(context=context) and time.monotonic() < t_end:
+            executor.spin_once(timeout_sec=max(0.0, min(poll_s, t_end - time.monotonic())))
+    except (SystemExit, Exception):  # noqa: BLE001 - already ending
+        pass
+    return code, reason
+
+
+def run_host(kind: str, params_dir: Path, *, vessel: int | None = None, mode: str = rc.LOCKSTEP,
+             step_timeout: float | None = None, executor: str = "events", args: Sequence[str] | None = None,
+             factories: tuple[NodeFactory, NodeFactory] | None = None) -> int:
+    """Build the nodes of one host on a fresh Context and spin them on one executor; the exit code."""
+    params_dir = Path(params_dir)
+    interrupted = {"flag": False}
+
+    def _on_signal(signum: int, _frame: Any) -> None:
+        interrupted["flag"] = True
+
+    ctx = Context()
+    rclpy.init(args=list(args or []), context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    logger = rclpy.logging.get_logger("usvf_host")
+    nodes: list[Node] = []
+    try:
+        kw: dict[str, Any] = dict(context=ctx, mode=mode, step_timeout=step_timeout)
+        try:
+            if kind == "vessel":
+                if vessel is None:
+                    raise ParameterError("vessel host: --vessel is required")
+                nodes += vessel_nodes(vessel, params_dir, factories=factories, **kw)
+                name = f"usvf_host_usv{vessel}"
+            elif kind == "single":
+                nodes.append(plant_node(params_dir, **kw))
+                for i in range(1, num_vessels(params_dir) + 1):
+                    nodes += vessel_nodes(i, params_dir, factories=factories, **kw)
+                name = "usvf_host_single"
+            else:
+                raise ParameterError(f"host kind: 'vessel' or 'single', got {kind!r}")
+        except (ParameterError, ValueError) as exc:
+            logger.fatal(str(exc))
+            return EXIT_PARAMS
+        except SystemExit as exc:  # a node's constructor ended the process with a code of its own
+            logger.fatal(f"a node failed to start (SystemExit({exc.code!r}))")
+            return exc.code if isinstance(exc.code, int) else EXIT_PARAMS
+        watcher = HostWatcher(name, [n.get_fully_qualified_name() for n in nodes], context=ctx,
+                              start_parameter_services=False)
+        ex = make_executor(executor, ctx)
+        for n in (*nodes, watcher):
+            ex.add_node(n)
+        logger.info(f"{kind} host: {', '.join(n.get_fully_qualified_name() for n in nodes)} on a {executor} executor")
+        t0, c0 = time.monotonic(), time.process_time()
+        code, reason = spin_host(ex, [*nodes, watcher], context=ctx, stop=lambda: interrupted["flag"])
+        if interrupted["flag"]:
+            code, reason = EXIT_INTERRUPTED, "interrupted by a signal"
+        elif code == EXIT_OK:
+            wait_all_acked(nodes)
+        logger.info(f"{kind} host ends with {code} ({reason}); wall {time.monotonic() - t0:.2f} s, "
+                    f"CPU {time.process_time() - c0:.2f} s")
+        return code
+    finally:
+        for n in nodes:
+            try:
+                n.destroy_node()
+            except Exception:  # noqa: BLE001
+                pass
+        rclpy.try_shutdown(context=ctx)
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Arguments of ``python -m usv_sim.hosts``."""
+    p = argparse.ArgumentParser(prog="python -m usv_sim.hosts", description=__doc__.split("\n\n")[0])
+    p.add_argument("kind", choices=("vessel", "single"))
+    p.add_argument("--params", required=True, type=Path, help="directory written by `usvf params`")
+    p.add_argument("--vessel", type=int, help="vessel number i (1-based), vessel host only")
+    p.add_argument("--mode", choices=rc.MODES, default=rc.LOCKSTEP)
+    p.add_argument("--step-timeout", type=float, default=None)
+    p.add_argument("--executor", choices=EXECUTORS, default="events")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point (console script ``usvf_host``)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ros_args: list[str] = []
+    if "--ros-args" in argv:
+        cut = argv.index("--ros-args")
+        argv, ros_args = argv[:cut], argv[cut:]
+    a = build_parser().parse_args(argv)
+    return run_host(a.kind, a.params, vessel=a.vessel, mode=a.mode, step_timeout=a.step_timeout,
+                    executor=a.executor, args=ros_args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
