@@ -123,6 +123,34 @@ def _default_out(name: str, kind: str) -> Path:
     return Path("bags") / f"{name}-{kind}-{stamp}" if kind != "run" else Path("bags") / f"{name}-{stamp}"
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    """Run a scenario as the distributed ROS 2 system, record it to DIR/bag, compute its metrics."""
+    from .orchestrator import Orchestrator
+    sc = _load(args)
+    out = Path(args.out) if args.out else _default_out(sc.name, "run")
+    if args.domain_id is not None and not 0 <= args.domain_id <= 232:
+        print(f"usvf run: --domain-id must be in 0..232, got {args.domain_id}", file=sys.stderr)
+        return 2
+    orch = Orchestrator(sc, out, mode=args.mode, isolation=args.isolation, domain_id=args.domain_id,
+                        step_timeout=args.step_timeout, record=not args.no_record,
+                        figures=not args.no_figures, executor=args.executor,
+                        graph_timeout=args.graph_timeout, drain_timeout=args.drain_timeout,
+                        progress=Progress(f"run {sc.name} ({args.isolation}, {args.mode})"))
+    res = orch.run()
+    s = res.summary
+    if res.code != 0:
+        print(f"usvf run: {res.message}", file=sys.stderr)
+        print(f"usvf run: failed (exit {res.code}); logs in {out / 'logs'}" +
+              (f", bag in {out / 'bag'}" if not args.no_record else ""), file=sys.stderr)
+        return res.code
+    if res.metrics is not None:
+        print(_summary(res.metrics))
+    rtf = s.get("real_time_factor")
+    print(f"ran {s['sim_time_s']:.1f} s of {sc.name} ({args.isolation}, {args.mode}) in {s['wall_steps_s']:.2f} s "
+          f"wall after {s['startup_s'] or 0:.1f} s start-up ({(rtf or 0):.2f}x real time); results in {out}")
+    return 0
+
+
 def cmd_params(args: argparse.Namespace) -> int:
     """Write one ROS 2 params YAML per node (``--ros-args --params-file``) for a scenario."""
     from .params import write_params
@@ -166,6 +194,27 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", help="output directory (default bags/<scenario>-sim-<UTC time>)")
     sp.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     sp.set_defaults(fn=cmd_sim)
+
+    sp = sub.add_parser("run", help="run a scenario as the distributed ROS 2 system and record a bag")
+    scen(sp)
+    sp.add_argument("--out", help="output directory (default bags/<scenario>-<UTC time>)")
+    sp.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
+                    help="lockstep (default): bit-identical to usvf sim; realtime: wall-clock timers")
+    sp.add_argument("--isolation", choices=("process", "vessel", "single"), default="process",
+                    help="one process per node (default), per vessel (+ plant), or all in one")
+    sp.add_argument("--domain-id", type=int, default=None,
+                    help="ROS_DOMAIN_ID of every process (default: the environment's)")
+    sp.add_argument("--step-timeout", type=float, default=None,
+                    help="s a lockstep node waits for an input before FATAL (default: the nodes' 30 s)")
+    sp.add_argument("--graph-timeout", type=float, default=None,
+                    help="s the plant waits for every node to appear (default 60)")
+    sp.add_argument("--drain-timeout", type=float, default=60.0,
+                    help="s to wait after DONE for the recorder to hold every message (default 60)")
+    sp.add_argument("--executor", choices=("events", "single"), default="events",
+                    help="executor of the host processes and the recorder (default events)")
+    sp.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    sp.add_argument("--no-record", action="store_true", help="no recorder, no bag, no metrics (timing runs)")
+    sp.set_defaults(fn=cmd_run)
 
     sp = sub.add_parser("params", help="write the ROS 2 params YAML of every node for a scenario")
     scen(sp)

@@ -1,7 +1,8 @@
 """Several nodes of the system in one process on one executor (``usvf run --isolation vessel|single``).
 
 * ``vessel`` host: the guidance and controller node of one vessel;
-* ``single`` host: the plant and every vessel's guidance and controller node.
+* ``single`` host: the plant and every vessel's guidance and controller node;
+* ``node`` host: one guidance or controller node (with the testing hook below).
 
 Each node is built with its own parameters, exactly as a separate process would get them:
 ``cli_args = ['--ros-args', '-r', '__ns:=/usv<i>', '--params-file', <its usvf params file>,
@@ -12,6 +13,9 @@ The host ends when one of its nodes finishes (``exit_code`` set, or SystemExit r
 callback), when the plant reports DONE (the host's watcher sees the RunEvent), or on a FATAL
 event. Exit codes: 0 done, 2 bad parameters, 3 FATAL, 1 an unexpected exception, 130 interrupted.
 
+Testing hook: ``USVF_NODE_FACTORIES="module:GuidanceClass,module:ControllerClass"`` replaces the
+guidance and controller node classes (e.g. protocol stubs while the real nodes are not there).
+
 Usage::
 
     python -m usv_sim.hosts vessel --vessel 2 --params DIR [--mode lockstep] [--step-timeout 30]
@@ -21,6 +25,8 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import importlib
+import os
 import logging
 import signal
 import sys
@@ -69,7 +75,18 @@ def num_vessels(params_dir: Path) -> int:
     return n
 
 
+#: Testing hook: "module:GuidanceClass,module:ControllerClass" replaces the node classes.
+FACTORIES_ENV = "USVF_NODE_FACTORIES"
+
+
 def _node_classes() -> tuple[type, type]:
+    spec = os.environ.get(FACTORIES_ENV)
+    if spec:
+        out = []
+        for item in spec.split(","):
+            mod, _, cls = item.strip().partition(":")
+            out.append(getattr(importlib.import_module(mod), cls))
+        return out[0], out[1]
     from usv_control.controller_node import ControllerNode
     from usv_guidance.guidance_node import GuidanceNode
     return GuidanceNode, ControllerNode
@@ -79,18 +96,22 @@ NodeFactory = Callable[..., Node]
 
 
 def vessel_nodes(i: int, params_dir: Path, *, context: Context, mode: str, step_timeout: float | None,
-                 factories: tuple[NodeFactory, NodeFactory] | None = None, **node_kwargs: Any) -> list[Node]:
-    """Guidance and controller node of vessel i (1-based), each with its own params file."""
+                 factories: tuple[NodeFactory, NodeFactory] | None = None, only: str | None = None,
+                 **node_kwargs: Any) -> list[Node]:
+    """Guidance and controller node of vessel i (1-based), each with its own params file.
+
+    ``only``: "guidance" or "controller" builds just that one.
+    """
     G, C = factories if factories is not None else _node_classes()
     ns = rc.ns(i)
     extra = ["-p", f"num_vessels:={num_vessels(params_dir)}"]
-    g = G(context=context, use_global_arguments=False, **node_kwargs,
-          cli_args=node_cli_args(params_dir / f"usv{i}_guidance.yaml", namespace=ns, mode=mode,
-                                 step_timeout=step_timeout, extra=extra))
-    c = C(context=context, use_global_arguments=False, **node_kwargs,
-          cli_args=node_cli_args(params_dir / f"usv{i}_controller.yaml", namespace=ns, mode=mode,
-                                 step_timeout=step_timeout, extra=extra))
-    return [g, c]
+    out: list[Node] = []
+    for kind, cls in (("guidance", G), ("controller", C)):
+        if only is None or only == kind:
+            out.append(cls(context=context, use_global_arguments=False, **node_kwargs,
+                           cli_args=node_cli_args(params_dir / f"usv{i}_{kind}.yaml", namespace=ns, mode=mode,
+                                                  step_timeout=step_timeout, extra=extra)))
+    return out
 
 
 def plant_node(params_dir: Path, *, context: Context, mode: str, step_timeout: float | None,
@@ -185,7 +206,8 @@ def spin_host(executor: Any, nodes: Sequence[Node], *, context: Context, poll_s:
     return code, reason
 
 
-def run_host(kind: str, params_dir: Path, *, vessel: int | None = None, mode: str = rc.LOCKSTEP,
+def run_host(kind: str, params_dir: Path, *, vessel: int | None = None, node: str | None = None,
+             mode: str = rc.LOCKSTEP,
              step_timeout: float | None = None, executor: str = "events", args: Sequence[str] | None = None,
              factories: tuple[NodeFactory, NodeFactory] | None = None) -> int:
     """Build the nodes of one host on a fresh Context and spin them on one executor; the exit code."""
@@ -208,6 +230,12 @@ def run_host(kind: str, params_dir: Path, *, vessel: int | None = None, mode: st
                     raise ParameterError("vessel host: --vessel is required")
                 nodes += vessel_nodes(vessel, params_dir, factories=factories, **kw)
                 name = f"usvf_host_usv{vessel}"
+            elif kind == "node":
+                if vessel is None or node not in ("guidance", "controller"):
+                    raise ParameterError("node host: --vessel and --node guidance|controller are required")
+                g_or_c = vessel_nodes(vessel, params_dir, factories=factories, only=node, **kw)
+                nodes += g_or_c
+                name = f"usvf_host_usv{vessel}_{node}"
             elif kind == "single":
                 nodes.append(plant_node(params_dir, **kw))
                 for i in range(1, num_vessels(params_dir) + 1):
@@ -250,7 +278,8 @@ def run_host(kind: str, params_dir: Path, *, vessel: int | None = None, mode: st
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``python -m usv_sim.hosts``."""
     p = argparse.ArgumentParser(prog="python -m usv_sim.hosts", description=__doc__.split("\n\n")[0])
-    p.add_argument("kind", choices=("vessel", "single"))
+    p.add_argument("kind", choices=("vessel", "single", "node"))
+    p.add_argument("--node", choices=("guidance", "controller"), help="node host only: which node")
     p.add_argument("--params", required=True, type=Path, help="directory written by `usvf params`")
     p.add_argument("--vessel", type=int, help="vessel number i (1-based), vessel host only")
     p.add_argument("--mode", choices=rc.MODES, default=rc.LOCKSTEP)
@@ -267,7 +296,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         cut = argv.index("--ros-args")
         argv, ros_args = argv[:cut], argv[cut:]
     a = build_parser().parse_args(argv)
-    return run_host(a.kind, a.params, vessel=a.vessel, mode=a.mode, step_timeout=a.step_timeout,
+    return run_host(a.kind, a.params, vessel=a.vessel, node=a.node, mode=a.mode, step_timeout=a.step_timeout,
                     executor=a.executor, args=ros_args)
 
 
