@@ -127,3 +127,81 @@ class StubController(Node):
         d.header = s.header
         self.pub_d.publish(d)
         del self.states[k], self.cmds[k]
+
+
+# ---- in-process runs -------------------------------------------------------------------------
+def real_factories() -> tuple[type, type] | None:
+    """(GuidanceNode, ControllerNode) of usv_guidance / usv_control, or None while they are missing."""
+    try:
+        from usv_control.controller_node import ControllerNode
+        from usv_guidance.guidance_node import GuidanceNode
+    except ImportError:
+        return None
+    return GuidanceNode, ControllerNode
+
+
+def stub_env() -> dict[str, str]:
+    """Environment additions making `usvf run` children use these stubs (hosts.FACTORIES_ENV)."""
+    import os
+    from pathlib import Path
+    here = str(Path(__file__).resolve().parent)
+    pp = os.environ.get("PYTHONPATH", "")
+    return {"USVF_NODE_FACTORIES": "lockstep_stubs:StubGuidance,lockstep_stubs:StubController",
+            "PYTHONPATH": here + (os.pathsep + pp if pp else "")}
+
+
+def run_in_process(params_dir: Any, domain_id: int, *, factories: tuple[type, type], executor: str = "events",
+                   plant_args: tuple[str, ...] = ("-p", "recorder:=false"), step_timeout: float = 20.0,
+                   on_spin: Any = None, timeout_s: float = 120.0, vessels: Any = None) -> dict[str, Any]:
+    """Plant + every guidance and controller node on one executor with a fresh Context.
+
+    Returns {"code", "reason", "states": {(vessel, k): (x, y, psi, u, v, r)}, "wall", "cpu", "nodes"}.
+    ``on_spin(nodes, probe)`` is called between spins (introspection during the run).
+    """
+    import time
+    from pathlib import Path
+
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
+
+    from usv_sim import hosts
+
+    params_dir = Path(params_dir)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
+    nodes: list[Node] = []
+    try:
+        kw = dict(context=ctx, mode=rc.LOCKSTEP, step_timeout=step_timeout)
+        nodes.append(hosts.plant_node(params_dir, plant_args=list(plant_args), **kw))
+        for i in (vessels or range(1, hosts.num_vessels(params_dir) + 1)):
+            nodes += hosts.vessel_nodes(i, params_dir, factories=factories, **kw)
+        probe = Node("usvf_test_probe", context=ctx, start_parameter_services=False)
+        states: dict[tuple[int, int], tuple[float, ...]] = {}
+
+        def keep(m: VesselState) -> None:
+            states[(m.vessel_id, m.k)] = (m.x, m.y, m.psi, m.u, m.v, m.r)
+
+        for i in range(1, hosts.num_vessels(params_dir) + 1):
+            probe.create_subscription(VesselState, rc.state_topic(i), keep, rc.data_qos(rc.LOCKSTEP))
+        ex = hosts.make_executor(executor, ctx)
+        for n in (*nodes, probe):
+            ex.add_node(n)
+        t0, c0 = time.monotonic(), time.process_time()
+
+        def stop() -> bool:
+            if on_spin is not None:
+                on_spin(nodes, probe)
+            return time.monotonic() - t0 > timeout_s
+
+        code, reason = hosts.spin_host(ex, nodes, context=ctx, stop=stop)
+        # let the probe take the last states
+        t_end = time.monotonic() + 0.5
+        while time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.05)
+        return {"code": code, "reason": reason, "states": states, "wall": time.monotonic() - t0,
+                "cpu": time.process_time() - c0, "nodes": nodes}
+    finally:
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown(context=ctx)

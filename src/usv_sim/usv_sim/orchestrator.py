@@ -239,6 +239,11 @@ class Orchestrator:
                 fh.flush()
                 c.proc = subprocess.Popen(c.argv, stdin=subprocess.DEVNULL, stdout=fh, stderr=subprocess.STDOUT,
                                           env=env, start_new_session=True, preexec_fn=pre, cwd=self.out)
+        _write_json(self.out / "logs" / "children.json",
+                    {"orchestrator_pid": os.getpid(),
+                     "children": [{"name": c.name, "label": c.label, "pid": c.proc.pid if c.proc else None,
+                                   "nodes": list(c.nodes), "log": str(c.log), "argv": c.argv}
+                                  for c in self.children]})
 
     def _reap(self) -> list[Child]:
         """Collect exited children (with their rusage); the ones that exited now."""
