@@ -52,15 +52,18 @@ EXECUTORS = ("events", "single")
 
 
 def node_cli_args(params_file: Path | str, *, namespace: str | None = None, mode: str = rc.LOCKSTEP,
-                  step_timeout: float | None = None, extra: Sequence[str] = ()) -> list[str]:
-    """The ``--ros-args`` of one node: its namespace, params file, mode, step timeout, sim time (lockstep)."""
+                  step_timeout: float | None = None, extra: Sequence[str] = (), sim_time: bool = True) -> list[str]:
+    """The ``--ros-args`` of one node: its namespace, params file, mode, step timeout, sim time (lockstep).
+
+    The plant is the clock source: ``sim_time=False`` (its own waits run on the steady clock anyway).
+    """
     args = ["--ros-args"]
     if namespace:
         args += ["-r", f"__ns:={namespace}"]
     args += ["--params-file", str(params_file), "-p", f"mode:={mode}"]
     if step_timeout is not None:
         args += ["-p", f"step_timeout:={float(step_timeout)!r}"]
-    if mode == rc.LOCKSTEP:
+    if mode == rc.LOCKSTEP and sim_time:
         args += ["-p", "use_sim_time:=true"]
     return args + list(extra)
 
@@ -119,7 +122,7 @@ def plant_node(params_dir: Path, *, context: Context, mode: str, step_timeout: f
     """The plant, with DIR/plant.yaml."""
     return PlantNode(context=context, use_global_arguments=False, **node_kwargs,
                      cli_args=node_cli_args(params_dir / "plant.yaml", mode=mode, step_timeout=step_timeout,
-                                            extra=plant_args))
+                                            extra=plant_args, sim_time=False))
 
 
 class HostWatcher(Node):

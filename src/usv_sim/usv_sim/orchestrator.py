@@ -123,7 +123,7 @@ def plan_children(sc: Scenario, params: Path, logs: Path, *, isolation: str, mod
         return children
     add("plant", "plant_node (/plant_node)",
         _exe("plant_node") + node_cli_args(params / "plant.yaml", mode=mode, step_timeout=step_timeout,
-                                           extra=plant_args), ["/plant_node"])
+                                           extra=plant_args, sim_time=False), ["/plant_node"])
     factories = os.environ.get(FACTORIES_ENV)
     for i in range(1, N + 1):
         ns = rc.ns(i)

@@ -78,7 +78,7 @@ def expected_graph(sc: Scenario, *, plant: str = "/plant_node", recorder: bool =
     """Every expected endpoint of docs/PROTOCOL.md's topic table, by fully qualified node name."""
     rec = {RECORDER_NODE} if recorder else set()
     N = sc.N
-    out = [Expectation(rc.REFERENCE, {plant}, set(rec)), Expectation(rc.OBSTACLES, {plant}, set(rec)),
+    out = [Expectation(rc.CLOCK, {plant}, set(rec)), Expectation(rc.REFERENCE, {plant}, set(rec)), Expectation(rc.OBSTACLES, {plant}, set(rec)),
            Expectation(rc.SCENARIO, {plant}, set(rec))]
     for i in range(1, N + 1):
         g, c = guidance_fqn(i), controller_fqn(i)
@@ -272,7 +272,7 @@ class PlantNode(Node):
                 for n in sorted(want - have):
                     missing.append(f"{kind} {n} on {ex.topic}")
                 for n in sorted(have - want):
-                    if _SYSTEM_NODE.match(n):
+                    if _SYSTEM_NODE.match(n) and ex.topic != rc.CLOCK:  # use_sim_time nodes take /clock
                         extra.append(f"{kind} {n} on {ex.topic}")
         return missing, extra
 

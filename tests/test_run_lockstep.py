@@ -1,0 +1,289 @@
+"""The distributed system in lockstep: parity with the batch simulator, `usvf run`, faults, signals.
+
+The guidance and controller nodes are the real ones (usv_guidance.guidance_node,
+usv_control.controller_node) when they are installed, else the protocol stubs of
+lockstep_stubs.py (the in-process parity test runs with the stubs in any case).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from lockstep_stubs import (StubController, StubGuidance, real_factories, run_in_process,  # noqa: E402
+                            stub_env)
+
+from usv_sim.batch import simulate  # noqa: E402
+from usv_sim.params import write_params  # noqa: E402
+from usv_sim.scenario import load_scenario  # noqa: E402
+
+VENV_BIN = Path(sys.executable).parent
+SHORT = ["sim.T=2.0", "metrics.ss_window=1.0"]
+REAL = real_factories()
+IMPL = "real" if REAL is not None else "stub"
+
+
+def _sets(extra: list[str] = ()) -> list[str]:
+    out: list[str] = []
+    for s in [*SHORT, *extra]:
+        out += ["--set", s]
+    return out
+
+
+def _positions(states: dict, N: int, K: int) -> np.ndarray:
+    return np.array([[states[(i + 1, k)] for i in range(N)] for k in range(K + 1)])
+
+
+@pytest.fixture(scope="module")
+def short():
+    sc = load_scenario("default", SHORT)
+    return sc, simulate(sc)
+
+
+@pytest.fixture
+def run_env(ros_env):
+    env = dict(ros_env)
+    if REAL is None:
+        env.update(stub_env())
+    return env
+
+
+# ---- (a) in-process: plant + every node on one executor --------------------------------------
+@pytest.mark.parametrize("impl", ["stub", "real"])
+def test_in_process_lockstep_equals_batch(impl, short, tmp_path, ros_domain):
+    if impl == "real" and REAL is None:
+        pytest.skip("usv_guidance.guidance_node / usv_control.controller_node not there yet")
+    sc, rec = short
+    write_params(sc, tmp_path)
+    factories = (StubGuidance, StubController) if impl == "stub" else REAL
+    res = run_in_process(tmp_path, ros_domain, factories=factories)
+    assert res["code"] == 0, res["reason"]
+    X = _positions(res["states"], sc.N, sc.sim.K)
+    assert X.shape == rec.X.shape
+    assert np.abs(X - rec.X).max() <= 1e-9
+    assert np.array_equal(X, rec.X)  # bitwise: the same functions on the same floats
+
+
+# ---- helpers for `usvf run` -------------------------------------------------------------------
+def _usvf(args: list[str], env: dict, **kw) -> subprocess.Popen:
+    return subprocess.Popen([str(VENV_BIN / "usvf"), *args], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, **kw)
+
+
+def _wait_stepping(out: Path, proc: subprocess.Popen, timeout: float = 90.0) -> None:
+    """Until the plant logs that the graph is complete (stepping has begun)."""
+    t_end = time.monotonic() + timeout
+    logs = out / "logs"
+    while time.monotonic() < t_end:
+        assert proc.poll() is None, proc.communicate()
+        for f in (logs.glob("*.log") if logs.exists() else ()):
+            if "graph complete" in f.read_text(errors="replace"):
+                return
+        time.sleep(0.1)
+    raise AssertionError("stepping did not begin")
+
+
+def _children(out: Path) -> list[dict]:
+    return json.loads((out / "logs" / "children.json").read_text())["children"]
+
+
+def _decode_all(bag: Path) -> tuple[int, int]:
+    """Decode every message with mcap + mcap_ros2 and with rosbags; (count, count)."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    n1 = 0
+    with open(next(bag.glob("*.mcap")), "rb") as f:
+        for _ in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            n1 += 1
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    n2 = 0
+    with Reader(bag) as r:
+        add: dict = {}
+        for c in r.connections:
+            parts = c.msgdef.data.split("=" * 80 + "\n")
+            add.update(get_types_from_msg(parts[0], c.msgtype))
+            for p in parts[1:]:
+                head, _, body = p.partition("\n")
+                name = head.split("MSG: ")[1].strip()
+                if "/msg/" not in name:
+                    name = name.replace("/", "/msg/")
+                add.update(get_types_from_msg(body, name))
+        ts.register(add)
+        for c, _, raw in r.messages():
+            ts.deserialize_cdr(raw, c.msgtype)
+            n2 += 1
+    return n1, n2
+
+
+def _steps_per_topic(bag: Path) -> dict[str, list[int]]:
+    """topic -> sorted k of every message that carries one (mcap_ros2 decoding)."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    out: dict[str, list[int]] = {}
+    with open(next(bag.glob("*.mcap")), "rb") as f:
+        for _, ch, _, m in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            if hasattr(m, "k") and ch.topic.startswith("/usv") and "/usvf" not in ch.topic:
+                out.setdefault(ch.topic, []).append(int(m.k))
+    return {t: sorted(v) for t, v in out.items()}
+
+
+def _probe_broadcast_subscriptions(domain: int, node: str = "guidance_node", ns: str = "/usv2",
+                                   timeout: float = 60.0) -> tuple[set[str], set[str]]:
+    """(broadcast topics the node subscribes, nodes subscribed to /usv4/broadcast) from a probe node."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        probe = rclpy.create_node("usvf_test_graph_probe", context=ctx, start_parameter_services=False)
+        t_end = time.monotonic() + timeout
+        subs: set[str] = set()
+        while time.monotonic() < t_end:
+            if (node, ns) in probe.get_node_names_and_namespaces():
+                try:
+                    subs = {t for t, _ in probe.get_subscriber_names_and_types_by_node(node, ns)
+                            if t.endswith("/broadcast")}
+                except Exception:  # noqa: BLE001 - node seen but not yet its endpoints
+                    subs = set()
+                on4 = {f"{i.node_namespace}/{i.node_name}" for i in probe.get_subscriptions_info_by_topic("/usv4/broadcast")}
+                if subs and {"/usv2/guidance_node"} <= on4:
+                    return subs, on4
+            time.sleep(0.1)
+        return subs, set()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+# ---- (b) + (c): `usvf run` in process isolation ---------------------------------------------------
+@pytest.mark.slow
+def test_usvf_run_process_isolation_matches_sim(short, tmp_path, run_env, ros_domain):
+    sc, rec = short
+    out = tmp_path / "run"
+    proc = _usvf(["run", "default", *_sets(), "--out", str(out), "--no-figures", "--isolation", "process"], run_env)
+    try:
+        # (c) the graph honours the adjacency: /usv2/guidance_node listens to 1 and 4 only
+        subs, on4 = _probe_broadcast_subscriptions(ros_domain)
+        stdout, stderr = proc.communicate(timeout=240)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stdout + stderr
+    assert subs == {"/usv1/broadcast", "/usv4/broadcast"}
+    assert {n for n in on4 if n.endswith("guidance_node")} == {"/usv2/guidance_node"}
+    assert len(_children(out)) == 2 * sc.N + 1
+
+    from usv_sim import bag
+    got, sc2 = bag.read_run_record(out / "bag")
+    assert sc2 == sc
+    assert got.X.shape == rec.X.shape
+    assert np.abs(got.X - rec.X).max() <= 1e-9
+    assert np.array_equal(got.n_u, rec.n_u) and np.array_equal(got.n_r, rec.n_r)
+
+    K = sc.sim.K
+    steps = _steps_per_topic(out / "bag")
+    for i in range(1, sc.N + 1):
+        assert steps[f"/usv{i}/state"] == list(range(K + 1))
+        assert steps[f"/usv{i}/contacts"] == list(range(K + 1))
+        for t in ("quantized_input", "guidance_cmd", "controller_diag", "broadcast"):
+            ks = steps[f"/usv{i}/{t}"]
+            assert ks[:K] == list(range(K)) and len(set(ks)) == len(ks), t
+    n1, n2 = _decode_all(out / "bag")
+    meta = (out / "bag" / "metadata.yaml").read_text()
+    assert n1 == n2 > 0 and f"message_count: {n1}" in meta
+
+    m = json.loads((out / "metrics.json").read_text())
+    simm = json.loads(_sim_metrics(tmp_path, run_env))
+    for key in ("formation_rms_ss", "min_pair_distance", "min_obstacle_distance", "pass"):
+        assert m[key] == simm[key], key
+    assert set(simm) <= set(m)
+    summary = json.loads((out / "run.json").read_text())
+    assert summary["exit_code"] == 0 and summary["messages_per_step"] > 0
+
+
+def _sim_metrics(tmp_path: Path, env: dict) -> str:
+    out = tmp_path / "sim"
+    r = subprocess.run([str(VENV_BIN / "usvf"), "sim", "default", *_sets(), "--out", str(out), "--no-figures"],
+                       env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    return (out / "metrics.json").read_text()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("isolation", ["vessel", "single"])
+def test_usvf_run_hosts_match_sim(isolation, short, tmp_path, run_env):
+    sc, rec = short
+    out = tmp_path / "run"
+    proc = _usvf(["run", "default", *_sets(), "--out", str(out), "--no-figures", "--isolation", isolation], run_env)
+    stdout, stderr = proc.communicate(timeout=240)
+    assert proc.returncode == 0, stdout + stderr
+    assert len(_children(out)) == {"vessel": sc.N + 1, "single": 1}[isolation]
+    from usv_sim import bag
+    got, _ = bag.read_run_record(out / "bag")
+    assert np.array_equal(got.X, rec.X)
+
+
+# ---- (d) a controller process dies ------------------------------------------------------------
+@pytest.mark.slow
+def test_killed_controller_is_named(tmp_path, run_env):
+    out = tmp_path / "run"
+    proc = _usvf(["run", "default", "--set", "sim.T=30.0", "--set", "metrics.ss_window=1.0", "--out", str(out),
+                  "--no-figures", "--step-timeout", "60"], run_env)
+    try:
+        _wait_stepping(out, proc)
+        time.sleep(1.0)
+        victim = next(c for c in _children(out) if c["name"] == "usv3_controller")
+        os.kill(victim["pid"], signal.SIGKILL)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode not in (0, None)
+    assert "controller_node of usv3" in stderr and "SIGKILL" in stderr, stderr
+    for c in _children(out):  # nobody left behind
+        with pytest.raises(ProcessLookupError):
+            os.kill(c["pid"], 0)
+    from usv_sim import bag
+    rec, _ = bag.read_run_record(out / "bag")
+    assert 0 < rec.K < 3000
+    n1, n2 = _decode_all(out / "bag")
+    assert n1 == n2 > 0
+
+
+# ---- (e) Ctrl-C ----------------------------------------------------------------------------------
+@pytest.mark.slow
+def test_sigint_gives_130_and_a_complete_bag(tmp_path, run_env):
+    out = tmp_path / "run"
+    proc = _usvf(["run", "default", "--set", "sim.T=30.0", "--set", "metrics.ss_window=1.0", "--out", str(out),
+                  "--no-figures", "--isolation", "vessel"], run_env)
+    try:
+        _wait_stepping(out, proc)
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, stdout + stderr
+    for c in _children(out):
+        with pytest.raises(ProcessLookupError):
+            os.kill(c["pid"], 0)
+    assert (out / "bag" / "metadata.yaml").exists()
+    from usv_sim import bag
+    reader_rec, _ = bag.read_run_record(out / "bag")
+    assert 0 < reader_rec.K < 3000
+    n1, n2 = _decode_all(out / "bag")
+    assert n1 == n2 > 0
