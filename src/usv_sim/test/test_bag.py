@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import shutil
 import signal
 import struct
 import subprocess
@@ -390,6 +388,31 @@ def test_sigkilled_writer_leaves_a_readable_bag(tmp_path: Path) -> None:
     assert r.lost and r.metadata is None
 
 
+# ---- flat layouts ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("frame", ["", "m", "ma", "map", "map1", "map12", "map123", "map1234"])
+def test_flat_layout_matches_dynamic_decoding(tmp_path: Path, frame: str) -> None:
+    """One struct call per message gives what mcap_ros2 decodes, for any frame_id length."""
+    msgs = _sample_messages()
+    for *_, m in msgs:
+        if hasattr(m, "header"):
+            m.header.frame_id = frame
+    msgs = [(tp, ty, t, serialize_message(m), m) for tp, ty, t, _, m in msgs]
+    r = bag.BagReader(_write(tmp_path / "b", msgs))
+    flat = {bag.STATE_TYPE, bag.COMMAND_TYPE, bag.INPUT_TYPE, bag.DIAG_TYPE}
+    for _, ty, _, data in r.messages():
+        lay = bag.FlatLayout.from_definition(ty, r.schema(ty).data.decode())
+        assert (lay is not None) == (ty in flat), ty
+        if lay is not None:
+            row = lay.unpack(data)
+            assert row == lay.flatten(r.decode(ty, data))
+            assert lay.unpack(data[:1] + b"\x00" + data[2:]) is None  # big-endian: not this fast path
+            assert lay.unpack(data[:-8]) is None
+    lay = bag.FlatLayout.from_definition(bag.COMMAND_TYPE, bag.msg_definition(bag.COMMAND_TYPE))
+    assert lay.columns["e"] == slice(lay.columns["r_dc_dot"] + 1, lay.columns["r_dc_dot"] + 3)
+    for t in ("nav_msgs/msg/Odometry", "usv_formation_msgs/msg/Contacts", bag.EVENT_TYPE, bag.STRING_TYPE):
+        assert bag.FlatLayout.from_definition(t, bag.msg_definition(t)) is None
+
+
 # ---- run records ------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def default_run():
@@ -414,6 +437,15 @@ def test_read_run_record_round_trip_exact(tmp_path: Path, default_run) -> None:
     _assert_same(rec, got)
     run = bag.decode_run(p, sc)
     assert (run.k_last, run.k_target, run.truncated, run.done, run.lost) == (50, 50, False, True, ())
+
+
+def test_read_run_record_dynamic_decoding_fallback(tmp_path: Path, default_run, monkeypatch) -> None:
+    """Without the struct fast path (e.g. big-endian CDR) the record is the same."""
+    sc, rec = default_run
+    p = write_record_bag(tmp_path / "run", rec, sc)
+    monkeypatch.setattr(bag.FlatLayout, "unpack", lambda self, data: None)
+    got, _ = bag.read_run_record(p, sc)
+    _assert_same(rec, got)
 
 
 def test_read_run_record_indexes_by_k_not_arrival(tmp_path: Path, default_run) -> None:

@@ -790,8 +790,96 @@ def _split_index(p: Path) -> tuple[int, str]:
     return (int(m.group(1)) if m else -1, p.name)
 
 
+# ---- flat messages -----------------------------------------------------------------------------
+_PRIM_FMT = {"bool": "?", "byte": "B", "char": "B", "int8": "b", "uint8": "B", "int16": "h",
+             "uint16": "H", "int32": "i", "uint32": "I", "int64": "q", "uint64": "Q", "float32": "f",
+             "float64": "d"}
+_FIELD_RE = re.compile(r"^([a-zA-Z0-9_/]+)(?:\[(\d+)\])?\s+([a-zA-Z][a-zA-Z0-9_]*)(?:\s.*)?$")
+
+
+@dataclass(frozen=True, kw_only=True)
+class FlatLayout:
+    """CDR layout of a message ``Header header`` + primitives and fixed arrays (our per-step types).
+
+    ``unpack`` reads all fields after the header with one struct call (the frame_id length only
+    shifts the alignment): 10-20x faster than dynamic decoding. ``columns`` maps a field name to
+    its index (or slice, for a fixed array) in the unpacked tuple.
+    """
+
+    type_name: str
+    fields: tuple[tuple[str, str, int], ...]  #: (name, primitive, count or 0 for a scalar)
+    columns: Mapping[str, int | slice]
+
+    @classmethod
+    def from_definition(cls, type_name: str, text: str) -> FlatLayout | None:
+        """The layout from a ros2msg schema text; None when the type is not of this shape."""
+        own = text.split("\n" + _DELIMITER, 1)[0]
+        fields: list[tuple[str, str, int]] = []
+        header = False
+        for line in own.splitlines():
+            line = line.split("#", 1)[0].strip()
+            if not line or "=" in line:
+                continue
+            m = _FIELD_RE.match(line)
+            if m is None:
+                return None
+            t, count, name = m.group(1), m.group(2), m.group(3)
+            if not header:
+                if t not in ("std_msgs/Header", "Header") or name != "header":
+                    return None
+                header = True
+                continue
+            if t not in _PRIM_FMT or t == "string":
+                return None
+            fields.append((name, t, int(count) if count else 0))
+        if not header:
+            return None
+        columns: dict[str, int | slice] = {}
+        j = 0
+        for name, _, count in fields:
+            columns[name] = slice(j, j + count) if count else j
+            j += count or 1
+        return cls(type_name=type_name, fields=tuple(fields), columns=columns)
+
+    @functools.cached_property
+    def _structs(self) -> tuple[struct.Struct, ...]:
+        """One little-endian XCDR1 struct per alignment residue (mod 8) of the first field."""
+        out = []
+        for r in range(8):
+            fmt, pos = "<", r
+            for _, t, count in self.fields:
+                size = struct.calcsize(_PRIM_FMT[t])
+                pad = (-pos) % size
+                fmt += "x" * pad + _PRIM_FMT[t] * (count or 1)
+                pos += pad + size * (count or 1)
+            out.append(struct.Struct(fmt))
+        return tuple(out)
+
+    def unpack(self, data: bytes) -> tuple | None:
+        """The fields after the header, flat; None unless CDR little-endian (XCDR1) and long enough."""
+        if len(data) < 16 or data[1] != 1:
+            return None
+        start = 16 + _U32_LE.unpack_from(data, 12)[0]
+        st = self._structs[(start - 4) % 8]
+        if start + st.size > len(data):
+            return None
+        return st.unpack_from(data, start)
+
+    def flatten(self, msg: Any) -> tuple:
+        """The same tuple from a decoded message object (any decoder)."""
+        out: list[Any] = []
+        for name, _, count in self.fields:
+            v = getattr(msg, name)
+            if count:
+                out.extend(v)
+            else:
+                out.append(v)
+        return tuple(out)
+
+
 # ---- run records -----------------------------------------------------------------------------
 _TOPIC_RE = re.compile(r"^/usv(\d+)/(state|guidance_cmd|controller_diag|quantized_input)$")
+_KINDS = ("state", "guidance_cmd", "controller_diag", "quantized_input")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -808,7 +896,7 @@ class DecodedRun:
 
 
 def scenario_from_bag(reader: BagReader) -> Scenario:
-    """The scenario of the bag's ``/usvf/scenario`` message (its YAML text)."""
+    """The scenario of the bag's ``/usvf/scenario`` message (its YAML text, read as scenario files are)."""
     for _, type_name, _, data in reader.messages([SCENARIO_TOPIC]):
         text = reader.decode(type_name, data).data
         raw = _yaml_load(text, source=f"{reader.path}:{SCENARIO_TOPIC}")
@@ -829,9 +917,9 @@ def decode_run(bag: Path, scenario: Scenario | None = None) -> DecodedRun:
     reader = BagReader(bag)
     sc = scenario if scenario is not None else scenario_from_bag(reader)
     N = sc.N
-    kinds = ("state", "guidance_cmd", "controller_diag", "quantized_input")
-    by: dict[str, list[dict[int, Any]]] = {kind: [{} for _ in range(N)] for kind in kinds}
-    wanted = [f"/usv{i}/{kind}" for i in range(1, N + 1) for kind in kinds]
+    rows: dict[str, list[dict[int, tuple]]] = {kind: [{} for _ in range(N)] for kind in _KINDS}
+    layouts: dict[str, FlatLayout] = {}
+    wanted = [f"/usv{i}/{kind}" for i in range(1, N + 1) for kind in _KINDS]
     done_k: int | None = None
     for topic, type_name, _, data in reader.messages([*wanted, EVENTS_TOPIC]):
         if topic == EVENTS_TOPIC:
@@ -840,28 +928,38 @@ def decode_run(bag: Path, scenario: Scenario | None = None) -> DecodedRun:
                 done_k = int(ev.k)
             continue
         m = _TOPIC_RE.match(topic)
-        if m is None:
+        if m is None or not 1 <= int(m.group(1)) <= N:
             continue
-        i = int(m.group(1))
-        if not 1 <= i <= N:
-            continue
-        msg = reader.decode(type_name, data)
-        by[m.group(2)][i - 1].setdefault(int(msg.k), msg)
+        lay = layouts.get(type_name)
+        if lay is None:
+            schema = reader.schema(type_name)
+            lay = FlatLayout.from_definition(type_name, schema.data.decode() if schema else "")
+            if lay is None or "k" not in lay.columns:
+                raise ValueError(f"{bag}: {topic} has type {type_name}, not a flat per-step message")
+            layouts[type_name] = lay
+        row = lay.unpack(data)
+        if row is None:
+            row = lay.flatten(reader.decode(type_name, data))
+        rows[m.group(2)][int(m.group(1)) - 1].setdefault(int(row[lay.columns["k"]]), row)
 
-    k_state = min(_prefix(d) for d in by["state"]) - 1
-    k_inputs = min(_prefix(d) for kind in kinds[1:] for d in by[kind])
-    K = max(0, min(k_state, k_inputs))
+    k_state = min(_prefix(d) for d in rows["state"]) - 1
     if k_state < 0:
         raise ValueError(f"{bag}: no complete state k = 0 for every vessel")
+    K = min(k_state, min(_prefix(d) for kind in _KINDS[1:] for d in rows[kind]))
     k_target = done_k if done_k is not None else sc.sim.K
-    rec = _assemble(by, sc, K)
+    by_type = {kind: next((lay for lay in layouts.values() if lay.type_name == _KIND_TYPE[kind]), None)
+               for kind in _KINDS}
+    rec = _assemble(rows, by_type, sc, K)
     run = DecodedRun(record=rec, scenario=sc, k_last=K, k_target=k_target, truncated=K < k_target,
                      lost=reader.lost, done=done_k is not None)
     if run.truncated or run.lost:
         log.warning("%s: incomplete bag: %d of %d steps complete for every vessel%s%s", bag, K, k_target,
-                    "" if run.done else " (no DONE event)",
-                    "".join(f"; {x}" for x in run.lost))
+                    "" if run.done else " (no DONE event)", "".join(f"; {x}" for x in run.lost))
     return run
+
+
+_KIND_TYPE = {"state": STATE_TYPE, "guidance_cmd": COMMAND_TYPE, "controller_diag": DIAG_TYPE,
+              "quantized_input": INPUT_TYPE}
 
 
 def read_run_record(bag: Path, scenario: Scenario | None = None) -> tuple[RunRecord, Scenario]:
@@ -874,35 +972,47 @@ def read_run_record(bag: Path, scenario: Scenario | None = None) -> tuple[RunRec
     return run.record, run.scenario
 
 
-def _assemble(by: Mapping[str, list[dict[int, Any]]], sc: Scenario, K: int) -> RunRecord:
-    """Fill a RunRecord of K steps from the decoded messages (k-indexed per vessel)."""
+def _table(rows: Mapping[int, tuple], n: int) -> np.ndarray:
+    """Rows k = 0..n-1 as a float array (ints, bools and floats are exact in float64 here)."""
+    return np.array([rows[k] for k in range(n)], dtype=np.float64).reshape(n, -1)
+
+
+def _assemble(rows: Mapping[str, list[dict[int, tuple]]], lay: Mapping[str, FlatLayout | None],
+              sc: Scenario, K: int) -> RunRecord:
+    """Fill a RunRecord of K steps from the flat rows (k-indexed per vessel)."""
     N = sc.N
     rec = RunRecord.empty(K=K, N=N)
-    dt = sc.sim.dt_ctrl
     for i in range(N):
-        st = by["state"][i]
-        X = np.array([[st[k].x, st[k].y, st[k].psi, st[k].u, st[k].v, st[k].r] for k in range(K + 1)])
-        rec.X[:, i, :] = X.reshape(K + 1, 6)
-        rec.pdot[:, i, :] = np.array([[st[k].x_dot, st[k].y_dot] for k in range(K + 1)]).reshape(K + 1, 2)
-        g, c, q = by["guidance_cmd"][i], by["controller_diag"][i], by["quantized_input"][i]
+        S = _table(rows["state"][i], K + 1)
+        c = lay["state"].columns  # type: ignore[union-attr]
+        rec.X[:, i, :] = S[:, [c[n] for n in ("x", "y", "psi", "u", "v", "r")]]
+        rec.pdot[:, i, :] = S[:, [c["x_dot"], c["y_dot"]]]
+        if K == 0:
+            continue
+        G = _table(rows["guidance_cmd"][i], K)
+        c = lay["guidance_cmd"].columns  # type: ignore[union-attr]
+        for f in ("u_d", "r_d", "u_dc", "r_dc", "u_dc_dot", "r_dc_dot"):
+            getattr(rec, f)[:, i] = G[:, c[f]]
+        rec.ud_sat[:, i], rec.rd_sat[:, i] = G[:, c["u_sat"]] != 0, G[:, c["r_sat"]] != 0
+        rec.E[:, i], rec.q[:, i], rec.z_if[:, i] = G[:, c["e"]], G[:, c["q"]], G[:, c["z_if"]]
+        D = _table(rows["controller_diag"][i], K)
+        c = lay["controller_diag"].columns  # type: ignore[union-attr]
+        for f, col in (("tau_u", "tau_u"), ("tau_r", "tau_r"), ("s_u", "s_u"), ("s_r", "s_r"),
+                       ("alpha_u", "alpha_u"), ("alpha_r", "alpha_r"), ("Fhat_u", "f_hat_u"),
+                       ("Fhat_r", "f_hat_r")):
+            getattr(rec, f)[:, i] = D[:, c[col]]
+        c = lay["quantized_input"].columns  # type: ignore[union-attr]
+        Q = [rows["quantized_input"][i][k] for k in range(K)]
+        n_u = np.array([q[c["n_u"]] for q in Q], dtype=np.int64)
+        n_r = np.array([q[c["n_r"]] for q in Q], dtype=np.int64)
+        rec.n_u[:, i], rec.n_r[:, i] = n_u, n_r
+        rec.Q_u[:, i] = n_u * np.array([q[c["o_u"]] for q in Q], dtype=np.float64)
+        rec.Q_r[:, i] = n_r * np.array([q[c["o_r"]] for q in Q], dtype=np.float64)
         hull = fleet.hull_params(sc, i)
-        for k in range(K):
-            gk, ck, qk, sk = g[k], c[k], q[k], st[k]
-            rec.u_d[k, i], rec.r_d[k, i] = gk.u_d, gk.r_d
-            rec.u_dc[k, i], rec.r_dc[k, i] = gk.u_dc, gk.r_dc
-            rec.u_dc_dot[k, i], rec.r_dc_dot[k, i] = gk.u_dc_dot, gk.r_dc_dot
-            rec.ud_sat[k, i], rec.rd_sat[k, i] = gk.u_sat, gk.r_sat
-            rec.q[k, i], rec.z_if[k, i], rec.E[k, i] = gk.q, gk.z_if, gk.e
-            rec.tau_u[k, i], rec.tau_r[k, i] = ck.tau_u, ck.tau_r
-            rec.s_u[k, i], rec.s_r[k, i] = ck.s_u, ck.s_r
-            rec.alpha_u[k, i], rec.alpha_r[k, i] = ck.alpha_u, ck.alpha_r
-            rec.Fhat_u[k, i], rec.Fhat_r[k, i] = ck.f_hat_u, ck.f_hat_r
-            n_u, n_r = int(qk.n_u), int(qk.n_r)
-            rec.n_u[k, i], rec.n_r[k, i] = n_u, n_r
-            rec.Q_u[k, i], rec.Q_r[k, i] = n_u * float(qk.o_u), n_r * float(qk.o_r)
-            f_u, _, f_r = hydrodynamics(float(sk.u), float(sk.v), float(sk.r), hull)
-            rec.F_u[k, i], rec.F_r[k, i] = f_u / hull.m_u, f_r / hull.m_r
-    rec.t[:] = np.arange(K + 1) * dt
+        F = [hydrodynamics(float(u), float(v), float(r), hull) for u, v, r in rec.X[:K, i, 3:6]]
+        rec.F_u[:, i] = [f[0] / hull.m_u for f in F]
+        rec.F_r[:, i] = [f[2] / hull.m_r for f in F]
+    rec.t[:] = np.arange(K + 1) * sc.sim.dt_ctrl
     p0, p0dot, pd = reference_series(rec.t, fleet.reference_path(sc),
                                      [fleet.formation_offset(sc, i) for i in range(N)])
     rec.p0[:], rec.p0dot[:], rec.pd[:] = p0, p0dot, pd
@@ -911,6 +1021,7 @@ def _assemble(by: Mapping[str, list[dict[int, Any]]], sc: Scenario, K: int) -> R
 
 __all__ = [
     "BagLoss", "BagMessage", "BagReader", "BagWriter", "CHUNK_SIZE", "DecodedRun", "DefinitionNotFoundError",
+    "FlatLayout",
     "INFINITE_TIME", "METADATA_VERSION", "TopicInfo", "decode_run", "expected_topics", "has_stamp",
     "header_stamp_ns", "msg_definition", "qos_dict", "qos_yaml", "read_run_record", "scenario_from_bag",
     "share_prefixes", "step_of", "type_hash",

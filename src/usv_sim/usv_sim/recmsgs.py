@@ -21,8 +21,8 @@ from .bag import (COMMAND_TYPE, DIAG_TYPE, EVENT_DONE, EVENT_TYPE, EVENTS_TOPIC,
 from .record import RunRecord
 from .scenario import Scenario, scenario_to_dict
 
-#: header.frame_id of Earth-frame messages.
-FRAME_ID = "earth"
+#: header.frame_id of Earth-frame messages (as the plant node sets it).
+FRAME_ID = "map"
 
 
 def dt_ns(sc: Scenario) -> int:
