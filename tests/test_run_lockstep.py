@@ -59,10 +59,9 @@ def run_env(ros_env):
 
 
 # ---- (a) in-process: plant + every node on one executor --------------------------------------
-@pytest.mark.parametrize("impl", ["stub", "real"])
+@pytest.mark.parametrize("impl", ["stub", pytest.param("real", marks=pytest.mark.skipif(
+    REAL is None, reason="usv_guidance.guidance_node / usv_control.controller_node not there yet"))])
 def test_in_process_lockstep_equals_batch(impl, short, tmp_path, ros_domain):
-    if impl == "real" and REAL is None:
-        pytest.skip("usv_guidance.guidance_node / usv_control.controller_node not there yet")
     sc, rec = short
     write_params(sc, tmp_path)
     factories = (StubGuidance, StubController) if impl == "stub" else REAL

@@ -41,6 +41,8 @@ EXIT_OK, EXIT_FAILED, EXIT_FATAL, EXIT_INTERRUPTED = 0, 1, 3, 130
 #: Seconds: children's own exit after DONE, then after SIGINT, after SIGTERM (then SIGKILL).
 STOP_GRACE = (5.0, 3.0, 2.0)
 FACTORIES_ENV = "USVF_NODE_FACTORIES"
+#: Seconds a realtime run waits after DONE for the recorder (nothing is guaranteed complete there).
+REALTIME_DRAIN_S = 3.0
 _PR_SET_PDEATHSIG = 1
 
 
@@ -377,6 +379,10 @@ class Orchestrator:
                     self.progress(min(mon.k, self.K), self.K)
                 if mon.done is not None:
                     if recorder is None or recorder.complete(self.K):
+                        break
+                    if self.mode == "realtime" and now - (mon.t_done or now) > REALTIME_DRAIN_S:
+                        # realtime: messages may be missing by design (late ticks); keep what came
+                        log.info("realtime run: recorder holds %s", _counts_text(recorder))
                         break
                     if now - (mon.t_done or now) > self.drain_timeout:
                         code = EXIT_FAILED

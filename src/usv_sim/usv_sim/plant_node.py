@@ -420,50 +420,78 @@ class PlantNode(Node):
         self.pub_obst.publish(ob)
         self.pub_scen.publish(String(data=yaml.safe_dump(scenario_to_dict(sc), sort_keys=False)))
 
+    def _messages(self) -> None:
+        """Per-vessel message objects, built once and refilled every step (publish serializes them)."""
+        self._m_state = []
+        self._m_contacts = []
+        self._m_odom = []
+        for i in range(1, self.N + 1):
+            st = VesselState(vessel_id=i)
+            st.header.frame_id = "map"
+            ct = Contacts(vessel_id=i)
+            ct.header.frame_id = "map"
+            od = Odometry(child_frame_id=f"usv{i}/base_link")
+            od.header.frame_id = "map"
+            self._m_state.append(st)
+            self._m_contacts.append(ct)
+            self._m_odom.append(od)
+        self._m_ref = FormationReference()
+        self._m_ref.header.frame_id = "map"
+        self._m_clock = ClockMsg()
+
     def _publish_step(self) -> None:
         """/clock t_k, /formation_reference k, then per vessel state k, contacts k, odom."""
+        if not hasattr(self, "_m_state"):
+            self._messages()
         k = self.k
         N = self.N
-        stamp = stamp_of(k, self.dt_ns)
+        t_ns = k * self.dt_ns
+        sec, nsec = t_ns // 1_000_000_000, t_ns % 1_000_000_000
         t = self.plant.time(k)
-        self.pub_clock.publish(ClockMsg(clock=stamp))
+        c = self._m_clock.clock
+        c.sec, c.nanosec = sec, nsec
+        self.pub_clock.publish(self._m_clock)
         p0x, p0y, p0dx, p0dy = self.ref.at(t)[:4]
-        ref = FormationReference(k=k, x=float(p0x), y=float(p0y), x_dot=float(p0dx), y_dot=float(p0dy))
+        ref = self._m_ref
+        ref.k, ref.x, ref.y, ref.x_dot, ref.y_dot = k, float(p0x), float(p0y), float(p0dx), float(p0dy)
         slots = [off.at(t)[:2] for off in self.offsets]
         ref.slot_x = [float(p0x + s[0]) for s in slots]
         ref.slot_y = [float(p0y + s[1]) for s in slots]
-        ref.header.stamp = stamp
-        ref.header.frame_id = "map"
+        ref.header.stamp.sec, ref.header.stamp.nanosec = sec, nsec
         self.pub_ref.publish(ref)
         xs = self.plant.states
         vg = self.plant.ground_velocities()
         positions = [(s[0], s[1]) for s in xs]
         rng = self.rng
         odom = k % self.odom_every == 0
+        in_range = fleet.in_range
         for i in range(N):
             x, y, psi, u, v, r = xs[i]
-            st = VesselState(vessel_id=i + 1, k=k, x=x, y=y, psi=psi, u=u, v=v, r=r, x_dot=vg[i][0], y_dot=vg[i][1])
-            st.header.stamp = stamp
-            st.header.frame_id = "map"
+            st = self._m_state[i]
+            st.header.stamp.sec, st.header.stamp.nanosec = sec, nsec
+            st.k, st.x, st.y, st.psi, st.u, st.v, st.r = k, x, y, psi, u, v, r
+            st.x_dot, st.y_dot = vg[i]
             self.pub_state[i].publish(st)
-            ids = [j + 1 for j in range(N) if j != i and fleet.in_range(x, y, [positions[j]], rng)]
-            obst = fleet.in_range(x, y, self.obstacles, rng)
-            ct = Contacts(vessel_id=i + 1, k=k, ids=ids, x=[positions[j - 1][0] for j in ids],
-                          y=[positions[j - 1][1] for j in ids],
-                          obstacle_x=[o[0] for o in obst], obstacle_y=[o[1] for o in obst])
-            ct.header.stamp = stamp
-            ct.header.frame_id = "map"
+            ids = [j + 1 for j in range(N) if j != i and in_range(x, y, [positions[j]], rng)]
+            obst = in_range(x, y, self.obstacles, rng)
+            ct = self._m_contacts[i]
+            ct.header.stamp.sec, ct.header.stamp.nanosec = sec, nsec
+            ct.k = k
+            ct.ids = ids
+            ct.x = [positions[j - 1][0] for j in ids]
+            ct.y = [positions[j - 1][1] for j in ids]
+            ct.obstacle_x = [o[0] for o in obst]
+            ct.obstacle_y = [o[1] for o in obst]
             self.pub_contacts[i].publish(ct)
             if odom:
-                od = Odometry()
-                od.header.stamp = stamp
-                od.header.frame_id = "map"
-                od.child_frame_id = f"usv{i + 1}/base_link"
+                od = self._m_odom[i]
+                od.header.stamp.sec, od.header.stamp.nanosec = sec, nsec
                 p = od.pose.pose
                 p.position.x, p.position.y = x, y
                 q = p.orientation
                 q.x, q.y, q.z, q.w = yaw_quaternion(psi)
-                od.twist.twist.linear.x, od.twist.twist.linear.y, od.twist.twist.angular.z = u, v, r
+                tw = od.twist.twist
+                tw.linear.x, tw.linear.y, tw.angular.z = u, v, r
                 self.pub_odom[i].publish(od)
 
     def wait_acked(self, timeout_s: float = 5.0) -> bool:
@@ -507,8 +535,8 @@ def main(args: Sequence[str] | None = None) -> int:
         except ParameterError as exc:
             rclpy.logging.get_logger(NODE_NAME).fatal(str(exc))
             return EXIT_PARAMS
-        from rclpy.executors import SingleThreadedExecutor
-        ex = SingleThreadedExecutor()
+        from rclpy.experimental import EventsExecutor
+        ex = EventsExecutor()  # about a third of a SingleThreadedExecutor's CPU per message
         ex.add_node(node)
         code, _ = spin_until_exit(ex, [node])
         if code == EXIT_OK:
