@@ -62,6 +62,22 @@ def test_msg_definition_nested_odometry() -> None:
     assert bag.msg_definition("nav_msgs/Odometry") == expected
 
 
+def test_msg_definition_as_rosbag2_test(tmp_path: Path, monkeypatch) -> None:
+    """rosbag2_cpp test_local_message_definition_source can_find_msg_deps, via AMENT_PREFIX_PATH."""
+    share = tmp_path / "share" / "usvf_test_msgdefs" / "msg"
+    share.mkdir(parents=True)
+    (share / "ComplexMsg.msg").write_text("usvf_test_msgdefs/BasicMsg b\n")
+    (share / "BasicMsg.msg").write_text("float32 c\n")
+    monkeypatch.setenv("AMENT_PREFIX_PATH", str(tmp_path))
+    assert bag.share_prefixes()[0] == tmp_path
+    assert bag.msg_definition("usvf_test_msgdefs/ComplexMsg") == (
+        "usvf_test_msgdefs/BasicMsg b\n"
+        "\n"
+        "================================================================================\n"
+        "MSG: usvf_test_msgdefs/BasicMsg\n"
+        "float32 c\n")
+
+
 def test_msg_definition_own_type_and_errors() -> None:
     """VesselState: its text, Header, Time; unknown types raise."""
     text = bag.msg_definition(bag.STATE_TYPE)
@@ -333,6 +349,26 @@ def test_truncated_mid_chunk_and_missing_metadata(tmp_path: Path) -> None:
     assert len(got) == n_before + loss.messages_recovered
     assert "torn" in loss.reason and "bytes" in str(loss)
     assert r.topics() == {"/usv1/state": bag.STATE_TYPE, "/usv2/state": bag.STATE_TYPE, "/usv3/state": bag.STATE_TYPE}
+
+
+def test_corrupt_chunk_is_skipped(tmp_path: Path) -> None:
+    """A flipped byte inside one chunk: that chunk is skipped (CRC), every other message is read."""
+    msgs = _many(3000)
+    p = _write(tmp_path / "b", msgs, chunk_size=32 * 1024)
+    f = p / "b_0.mcap"
+    with f.open("rb") as fh:
+        chunks = make_reader(fh).get_summary().chunk_indexes
+    bad = chunks[2]
+    data = bytearray(f.read_bytes())
+    data[bad.chunk_start_offset + bad.chunk_length - 100] ^= 0xFF
+    f.write_bytes(bytes(data))
+    r = bag.BagReader(p)
+    got = [t for _, _, t, _ in r.messages()]
+    lost_times = {t for _, _, t, _ in msgs if bad.message_start_time <= t <= bad.message_end_time}
+    assert got == [t for _, _, t, _ in msgs if t not in lost_times] and lost_times
+    (loss,) = r.lost
+    assert loss.offset == bad.chunk_start_offset and loss.bytes_unread == bad.chunk_length
+    assert "CRC" in loss.reason
 
 
 def test_intact_file_without_metadata_yaml(tmp_path: Path) -> None:

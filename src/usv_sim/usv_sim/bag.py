@@ -27,6 +27,7 @@ import re
 import struct
 import sys
 import weakref
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
@@ -551,7 +552,7 @@ class _McapFile:
         self.path = path
         self.schemas: dict[int, Schema] = {}
         self.channels: dict[int, Channel] = {}
-        self.loss: BagLoss | None = None
+        self.losses: list[BagLoss] = []
         self.indexed = self._open_indexed()
         if not self.indexed:
             self._scan(set())
@@ -584,14 +585,17 @@ class _McapFile:
     def _scan(self, ids: set[int] | None) -> list[tuple[int, int, int, bytes]]:
         """Messages (log, order, channel, data) of the channels ``ids`` (None: all), sorted by log time.
 
-        Records every schema and channel met, and sets ``loss`` for a torn or corrupt tail.
+        Records every schema and channel met, and sets ``losses``: a corrupt chunk (CRC, compression)
+        is skipped, a torn or unparsable tail ends the scan.
         """
         buf = memoryview(self.path.read_bytes())
         n = len(buf)
         msgs: list[tuple[int, int, int, bytes]] = []
+        losses: list[BagLoss] = []
+        self.losses = losses
         if bytes(buf[:8]) != _MAGIC:
-            self.loss = BagLoss(file=self.path, offset=0, bytes_unread=n, messages_recovered=0,
-                                reason="no MCAP magic")
+            losses.append(BagLoss(file=self.path, offset=0, bytes_unread=n, messages_recovered=0,
+                                  reason="no MCAP magic"))
             return msgs
         pos = 8
         reason = ""
@@ -613,17 +617,17 @@ class _McapFile:
             if op == _OP_CHUNK:
                 try:
                     self._chunk(buf[body:end], ids, msgs)
-                except Exception as exc:  # noqa: BLE001 - a corrupt chunk ends the readable part
-                    reason = f"corrupt chunk: {exc}"
-                    break
+                except Exception as exc:  # noqa: BLE001 - skip a corrupt chunk, keep the rest
+                    losses.append(BagLoss(file=self.path, offset=pos, bytes_unread=end - pos,
+                                          messages_recovered=0, reason=f"corrupt chunk skipped: {exc}"))
             elif op == _OP_DATA_END:
                 break  # the summary repeats schemas and channels only
             else:
                 self._record(op, buf[body:end], ids, msgs)
             pos = end
         if reason:
-            self.loss = BagLoss(file=self.path, offset=pos, bytes_unread=n - pos,
-                                messages_recovered=recovered, reason=reason)
+            losses.append(BagLoss(file=self.path, offset=pos, bytes_unread=n - pos,
+                                  messages_recovered=recovered, reason=reason))
         msgs.sort(key=_log_order)
         return msgs
 
@@ -662,10 +666,14 @@ class _McapFile:
         return compression, usize, 40 + clen, rlen
 
     def _chunk(self, body: memoryview, ids: set[int] | None, msgs: list) -> None:
+        """Records of a complete chunk, after its CRC check (when the writer stored one)."""
         compression, usize, off, rlen = self._chunk_parts(body)
+        crc = _CHUNK_HEAD.unpack_from(body, 0)[3]
         data = body[off:off + rlen]
         if compression:
             data = memoryview(_decompress(compression, data, usize))
+        if crc and zlib.crc32(data) != crc:
+            raise ValueError("CRC mismatch")
         self._records(data, ids, msgs)
 
     def _torn_chunk(self, body: memoryview, ids: set[int] | None, msgs: list) -> int:
@@ -685,12 +693,6 @@ class _McapFile:
             c = ch.get(cid)
             if c is not None:
                 yield log_time, c, data
-
-    def first(self, ids: set[int]) -> tuple[Channel, bytes] | None:
-        """The first message (file order) of the channels ``ids``."""
-        for _, c, d in self.messages(ids):
-            return c, d
-        return None
 
 
 def _log_order(m: tuple[int, int, int, bytes]) -> tuple[int, int]:
@@ -736,7 +738,7 @@ class BagReader:
     @property
     def lost(self) -> tuple[BagLoss, ...]:
         """What could not be read, per file (empty for an intact bag)."""
-        return tuple(f.loss for f in self._files if f.loss is not None)
+        return tuple(x for f in self._files for x in f.losses)
 
     def topics(self) -> dict[str, str]:
         """Topic name -> type name of every channel in the bag."""
