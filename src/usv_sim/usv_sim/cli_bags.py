@@ -7,3 +7,5 @@ import argparse
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the bag subcommands to the ``usvf`` parser (each module adds its own)."""
+    from . import cli_analysis
+    cli_analysis.register(sub)
