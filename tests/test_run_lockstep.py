@@ -222,17 +222,29 @@ def _sim_metrics(tmp_path: Path, env: dict) -> str:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("isolation", ["vessel", "single"])
-def test_usvf_run_hosts_match_sim(isolation, short, tmp_path, run_env):
+def test_usvf_run_hosts_match_sim_and_realtime_runs(short, tmp_path, run_env):
+    """vessel and single isolation reproduce usvf sim; a realtime single-host run ends and counts ticks."""
     sc, rec = short
-    out = tmp_path / "run"
-    proc = _usvf(["run", "default", *_sets(), "--out", str(out), "--no-figures", "--isolation", isolation], run_env)
+    from usv_sim import bag
+    for isolation in ("vessel", "single"):
+        out = tmp_path / isolation
+        proc = _usvf(["run", "default", *_sets(), "--out", str(out), "--no-figures", "--isolation", isolation],
+                     run_env)
+        stdout, stderr = proc.communicate(timeout=240)
+        assert proc.returncode == 0, stdout + stderr
+        assert len(_children(out)) == {"vessel": sc.N + 1, "single": 1}[isolation]
+        got, _ = bag.read_run_record(out / "bag")
+        assert np.array_equal(got.X, rec.X), isolation
+    out = tmp_path / "realtime"
+    proc = _usvf(["run", "default", *_sets(), "--out", str(out), "--isolation", "single", "--mode", "realtime",
+                  "--no-record"], run_env)
     stdout, stderr = proc.communicate(timeout=240)
     assert proc.returncode == 0, stdout + stderr
-    assert len(_children(out)) == {"vessel": sc.N + 1, "single": 1}[isolation]
-    from usv_sim import bag
-    got, _ = bag.read_run_record(out / "bag")
-    assert np.array_equal(got.X, rec.X)
+    summary = json.loads((out / "run.json").read_text())
+    assert summary["steps_done"] == sc.sim.K
+    assert summary["realtime_info"] and "deadlines missed" in summary["realtime_info"][0]
+    assert 0.5 < summary["real_time_factor"] < 1.5
+    assert not (out / "bag").exists()
 
 
 # ---- (d) a controller process dies ------------------------------------------------------------

@@ -136,7 +136,11 @@ def cmd_run(args: argparse.Namespace) -> int:
                         figures=not args.no_figures, executor=args.executor,
                         graph_timeout=args.graph_timeout, drain_timeout=args.drain_timeout,
                         progress=Progress(f"run {sc.name} ({args.isolation}, {args.mode})"))
-    res = orch.run()
+    try:
+        res = orch.run()
+    except FileExistsError as exc:
+        print(f"usvf run: {exc}", file=sys.stderr)
+        return 2
     s = res.summary
     if res.code != 0:
         print(f"usvf run: {res.message}", file=sys.stderr)

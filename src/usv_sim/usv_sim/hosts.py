@@ -19,7 +19,9 @@ guidance and controller node classes (e.g. protocol stubs while the real nodes a
 Usage::
 
     python -m usv_sim.hosts vessel --vessel 2 --params DIR [--mode lockstep] [--step-timeout 30]
-    python -m usv_sim.hosts single --params DIR [--executor events|single]
+    python -m usv_sim.hosts single --params DIR [--executor events|single] [--ros-args PLANT_ARGS...]
+
+(``--ros-args`` after the host's own arguments go to the plant only.)
 """
 
 from __future__ import annotations
@@ -211,9 +213,12 @@ def spin_host(executor: Any, nodes: Sequence[Node], *, context: Context, poll_s:
 
 def run_host(kind: str, params_dir: Path, *, vessel: int | None = None, node: str | None = None,
              mode: str = rc.LOCKSTEP,
-             step_timeout: float | None = None, executor: str = "events", args: Sequence[str] | None = None,
+             step_timeout: float | None = None, executor: str = "events", plant_args: Sequence[str] = (),
              factories: tuple[NodeFactory, NodeFactory] | None = None) -> int:
-    """Build the nodes of one host on a fresh Context and spin them on one executor; the exit code."""
+    """Build the nodes of one host on a fresh Context and spin them on one executor; the exit code.
+
+    ``plant_args``: extra ROS arguments of the plant (single host), e.g. ``["-p", "recorder:=false"]``.
+    """
     params_dir = Path(params_dir)
     interrupted = {"flag": False}
 
@@ -221,7 +226,7 @@ def run_host(kind: str, params_dir: Path, *, vessel: int | None = None, node: st
         interrupted["flag"] = True
 
     ctx = Context()
-    rclpy.init(args=list(args or []), context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
     old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     logger = rclpy.logging.get_logger("usvf_host")
     nodes: list[Node] = []
@@ -240,7 +245,7 @@ def run_host(kind: str, params_dir: Path, *, vessel: int | None = None, node: st
                 nodes += g_or_c
                 name = f"usvf_host_usv{vessel}_{node}"
             elif kind == "single":
-                nodes.append(plant_node(params_dir, **kw))
+                nodes.append(plant_node(params_dir, plant_args=plant_args, **kw))
                 for i in range(1, num_vessels(params_dir) + 1):
                     nodes += vessel_nodes(i, params_dir, factories=factories, **kw)
                 name = "usvf_host_single"
@@ -300,7 +305,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         argv, ros_args = argv[:cut], argv[cut:]
     a = build_parser().parse_args(argv)
     return run_host(a.kind, a.params, vessel=a.vessel, node=a.node, mode=a.mode, step_timeout=a.step_timeout,
-                    executor=a.executor, args=ros_args)
+                    executor=a.executor, plant_args=ros_args[1:])
 
 
 if __name__ == "__main__":

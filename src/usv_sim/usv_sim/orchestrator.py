@@ -293,6 +293,8 @@ class Orchestrator:
         from .params import write_params
 
         out = self.out
+        if (out / "bag").exists():
+            raise FileExistsError(f"{out / 'bag'} exists: choose another --out (a run never overwrites a bag)")
         out.mkdir(parents=True, exist_ok=True)
         params = out / "params"
         write_params(self.sc, params)
