@@ -8,7 +8,7 @@ Fields a RunRecord does not keep (u_d_raw, z, Pi, e_u, kappa, |W|, sat flags of 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Iterator
+from typing import Any, Iterator
 
 import yaml
 from rclpy.serialization import serialize_message
@@ -35,7 +35,8 @@ def scenario_text(sc: Scenario) -> str:
     return yaml.safe_dump(scenario_to_dict(sc), sort_keys=False, default_flow_style=None)
 
 
-def _stamp(msg, ns: int) -> None:
+def _stamp(msg: Any, ns: int) -> None:
+    """header.stamp = ns (sim time)."""
     msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
 
 
