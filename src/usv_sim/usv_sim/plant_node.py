@@ -11,8 +11,8 @@ k -> ``INPUTS`` (wait for quantized_input k of every vessel) -> advance, k += 1 
 ... -> DONE after state K. Realtime: a wall-clock timer at dt_ctrl publishes step k and
 integrates with the latest input levels (zero until the first); late ticks are counted.
 
-Exit codes of :func:`main`: 0 done, 2 bad parameters or scenario, 3 FATAL (timeout, bad data,
-a FATAL event of another node), 130 interrupted.
+Exit codes of :func:`main`: 0 done, 1 unexpected exception in a callback, 2 bad parameters or
+scenario, 3 FATAL (timeout, bad data, a FATAL event of another node), 130 interrupted.
 """
 
 from __future__ import annotations
@@ -46,13 +46,34 @@ NODE_NAME = "plant_node"
 #: Fully qualified name of the recorder node (docs/PROTOCOL.md).
 RECORDER_NODE = "/usvf_recorder"
 #: Exit codes.
-EXIT_OK, EXIT_PARAMS, EXIT_FATAL, EXIT_INTERRUPTED = 0, 2, 3, 130
+EXIT_OK, EXIT_ERROR, EXIT_PARAMS, EXIT_FATAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 #: Period of the graph poll and of the timeout watchdog (steady clock), s.
 GRAPH_POLL_S = 0.1
 _SYSTEM_NODE = re.compile(r"^/usv\d+/(guidance|controller)_node$|^/plant_node$|^/usvf_recorder$")
 
 # lockstep phases
 GRAPH, RECORDER, INPUTS, FINISHED = "graph", "recorder", "inputs", "finished"
+
+
+def _guarded(fn: Any) -> Any:
+    """A callback that never lets an exception escape (the EventsExecutor hangs on one raised in a
+    timer callback): the node logs the traceback and finishes with exit code 1."""
+    import functools
+    import traceback
+
+    @functools.wraps(fn)
+    def wrapper(self: PlantNode, *a: Any) -> None:
+        try:
+            fn(self, *a)
+        except Exception:  # noqa: BLE001 - reported, the node ends
+            text = f"unexpected exception in {fn.__name__}:\n{traceback.format_exc()}"
+            self.get_logger().fatal(text)
+            if self.exit_code is None:
+                try:
+                    self._event(RunEvent.FATAL, text.splitlines()[-1])
+                finally:
+                    self._finish(EXIT_ERROR, text)
+    return wrapper
 
 
 def guidance_fqn(i: int) -> str:
@@ -248,12 +269,14 @@ class PlantNode(Node):
         self.exit_reason = reason
         self.timer.cancel()
 
+    @_guarded
     def _on_event(self, msg: RunEvent) -> None:
         if msg.level == RunEvent.FATAL and msg.node != self.fqn and self.exit_code is None:
             text = f"run aborted: FATAL from {msg.node} (vessel {msg.vessel_id}, k = {msg.k}): {msg.text}"
             self.get_logger().error(text)
             self._finish(EXIT_FATAL, text)
 
+    @_guarded
     def _on_progress(self, msg: UInt64) -> None:
         self.recorder_progress = max(self.recorder_progress, int(msg.data))
         if self.phase == RECORDER:
@@ -296,6 +319,7 @@ class PlantNode(Node):
         self._try_publish()
 
     # ---- lockstep --------------------------------------------------------------------------
+    @_guarded
     def _on_watchdog(self) -> None:
         if self.phase == GRAPH:
             self._check_graph()
@@ -335,6 +359,7 @@ class PlantNode(Node):
             return f"non-finite input Q = ({Qu!r}, {Qr!r})"
         return None
 
+    @_guarded
     def _on_input(self, i: int, msg: QuantizedInput) -> None:
         if self.mode == rc.REALTIME:
             self._on_input_realtime(i, msg)
@@ -392,6 +417,7 @@ class PlantNode(Node):
         self.levels[i - 1] = (msg.n_u, msg.n_r)
         self.levels_o[i - 1] = (msg.o_u, msg.o_r)
 
+    @_guarded
     def _on_tick(self) -> None:
         if self.phase == FINISHED:
             return
