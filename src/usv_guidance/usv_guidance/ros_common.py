@@ -103,8 +103,9 @@ def event_qos() -> QoSProfile:
 
 
 def clock_qos() -> QoSProfile:
-    """/clock: reliable publisher (compatible with rclpy's best-effort TimeSource subscription)."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+    """/clock: reliable, deep history (the recorder may lag RECORDER_WINDOW steps); compatible with
+    rclpy's best-effort TimeSource subscription."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DATA_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
 
 
