@@ -18,5 +18,5 @@ setup(
     description="Distributed kinematic guidance law with improved APF repulsion",
     license="Apache-2.0",
     tests_require=["pytest"],
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": ["guidance_node = usv_guidance.guidance_node:main"]},
 )
