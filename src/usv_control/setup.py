@@ -18,5 +18,5 @@ setup(
     description="Adaptive RBF-NN sliding-mode controller with uniform quantizer",
     license="Apache-2.0",
     tests_require=["pytest"],
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": ["controller_node = usv_control.controller_node:main"]},
 )
