@@ -9,7 +9,8 @@
 #      ros2_ws/build/usv_formation_msgs) and installs it into the venv prefix, unless its inputs
 #      did not change;
 #   4. installs the ament_python packages src/*/setup.py editable (pip -e, the source tree is what
-#      runs) and links their data_files (ament index markers, package.xml, ...) into the prefix.
+#      runs) and links their data_files (ament index markers, package.xml, ...) into the prefix;
+#      writes <prefix>/lib/<package>/<exe> wrappers of their console scripts (for `ros2 run`).
 #
 # Environment: PYTHON (interpreter for a new venv, default python3, must be CPython 3.11).
 set -euo pipefail
@@ -130,10 +131,12 @@ mapfile -t PY_PKG_FILES < <(for d in "${PY_PKG_DIRS[@]}"; do
     find "$d" -maxdepth 1 -type f \( -name setup.py -o -name setup.cfg -o -name package.xml \); done | LC_ALL=C sort)
 PKGS_HASH="$( { hash_files "${PY_PKG_FILES[@]}"; echo "$REQ_HASH"; } | sha256sum | cut -d' ' -f1)"
 pkgs_installed() {
-    local d
+    local d w
     for d in "${PY_PKG_DIRS[@]}"; do
         compgen -G "$VENV/lib/python$PYVER/site-packages/__editable__.$(basename "$d")-*.pth" > /dev/null || return 1
     done
+    [[ -f "$STAMPS/lib-wrappers" ]] || return 1
+    while read -r w; do [[ -x "$w" ]] || return 1; done < "$STAMPS/lib-wrappers"
 }
 if [[ "$(cat "$STAMPS/python-packages.sha256" 2>/dev/null || true)" != "$PKGS_HASH" ]] || ! pkgs_installed; then
     log "installing editable: $(for d in "${PY_PKG_DIRS[@]}"; do printf '%s ' "${d#"$ROOT"/}"; done)"
@@ -142,12 +145,15 @@ if [[ "$(cat "$STAMPS/python-packages.sha256" 2>/dev/null || true)" != "$PKGS_HA
     pip_quiet install -q --no-deps --no-build-isolation "${EDITABLE_ARGS[@]}"
     # pip's editable installs skip setup.py's data_files; link them into the prefix as
     # `colcon build --symlink-install` would (ament index markers, package.xml, scenarios).
-    "$PY" - "$VENV" "${PY_PKG_DIRS[@]}" <<'PYEOF'
+    # They also put console scripts only into .venv/bin (PEP 660 ignores setup.cfg's script_dir):
+    # write a wrapper <prefix>/lib/<package>/<exe> for each, where `ros2 run <package> <exe>` looks.
+    "$PY" - "$VENV" "$STAMPS/lib-wrappers" "${PY_PKG_DIRS[@]}" <<'PYEOF'
 import os, sys, warnings
 import setuptools  # noqa: F401  (first: makes `distutils` setuptools' copy)
 from distutils.core import run_setup
-prefix = sys.argv[1]
-for pkg_dir in sys.argv[2:]:
+prefix, wrapper_list = sys.argv[1], sys.argv[2]
+wrappers = []
+for pkg_dir in sys.argv[3:]:
     os.chdir(pkg_dir)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -162,6 +168,24 @@ for pkg_dir in sys.argv[2:]:
             if os.path.lexists(link):
                 os.remove(link)
             os.symlink(target, link)
+    eps = dist.entry_points or {}
+    for spec in (eps.get("console_scripts", []) if isinstance(eps, dict) else []):
+        exe, _, target = (x.strip() for x in spec.partition("="))
+        module, _, func = target.partition(":")
+        lib_dir = os.path.join(prefix, "lib", dist.get_name())
+        os.makedirs(lib_dir, exist_ok=True)
+        path = os.path.join(lib_dir, exe)
+        text = (f"#!{os.path.join(prefix, 'bin', 'python')}\n"
+                f"# written by setup.sh: `ros2 run {dist.get_name()} {exe}` (console script {spec})\n"
+                f"import sys\nfrom {module} import {func}\nsys.exit({func}())\n")
+        tmp = path + ".tmp"
+        with open(tmp, "w") as f:
+            f.write(text)
+        os.chmod(tmp, 0o755)
+        os.replace(tmp, path)
+        wrappers.append(path)
+with open(wrapper_list, "w") as f:
+    f.write("".join(w + "\n" for w in wrappers))
 PYEOF
     echo "$PKGS_HASH" > "$STAMPS/python-packages.sha256"
 else
