@@ -7,5 +7,7 @@ import argparse
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the bag subcommands to the ``usvf`` parser (each module adds its own)."""
+    from . import replay
+    replay.register(sub)
     from . import cli_analysis
     cli_analysis.register(sub)
