@@ -67,6 +67,7 @@ class ControllerNode(VesselNode):
         self._input_msg = QuantizedInput(vessel_id=i, o_u=p.surge.o, o_r=p.yaw.o)
         self._diag_msg = ControllerDiagnostics(vessel_id=i)
         self.steps = 0  #: controller steps computed
+        self._warn_unknown_overrides()
 
         if self.lockstep:
             self.inbox = LockstepInbox((STATE, COMMAND))

@@ -91,6 +91,7 @@ class GuidanceNode(VesselNode):
         self._cmd_msg.header.frame_id = FRAME
         self._cmd_arrays = (self._cmd_msg.e, self._cmd_msg.z, self._cmd_msg.q, self._cmd_msg.z_if)
         self.steps = 0  #: guidance steps computed
+        self._warn_unknown_overrides()
 
         if self.lockstep:
             self.inbox = LockstepInbox((STATE, CONTACTS, *self.neighbor_ids))

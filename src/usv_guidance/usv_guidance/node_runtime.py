@@ -159,6 +159,13 @@ class VesselNode(Node):
             30.0, lo=1e-3, hi=1e6)
         self.lockstep = self.mode == rc.LOCKSTEP
 
+    def _warn_unknown_overrides(self) -> None:
+        """Log the given parameters no declaration took (a typo, or a params file of another node)."""
+        given = set(getattr(self, "_parameter_overrides", {}))
+        unknown = sorted(given - set(self._parameters))
+        if unknown:
+            self.get_logger().warning(f"ignoring undeclared parameter(s): {', '.join(unknown)}")
+
     def _check_vessel_id(self, vessel_id: int) -> None:
         """vessel_id in 1..num_vessels; warn when the namespace is not /usv<vessel_id>."""
         hi = self.num_vessels if self.num_vessels > 0 else None
