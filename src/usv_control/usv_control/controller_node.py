@@ -62,8 +62,6 @@ class ControllerNode(VesselNode):
         self._setup_events()
         self._pub_input = self.create_publisher(QuantizedInput, rc.input_topic(i), q)
         self._pub_diag = self.create_publisher(ControllerDiagnostics, rc.diagnostics_topic(i), q)
-        self.create_subscription(VesselState, self._state_topic, self.guarded(self._on_state), q)
-        self.create_subscription(GuidanceCommand, self._cmd_topic, self.guarded(self._on_command), q)
         self._input_msg = QuantizedInput(vessel_id=i, o_u=p.surge.o, o_r=p.yaw.o)
         self._diag_msg = ControllerDiagnostics(vessel_id=i)
         self.steps = 0  #: controller steps computed
@@ -76,6 +74,8 @@ class ControllerNode(VesselNode):
             self._latest_state: VesselState | None = None
             self._latest_cmd: GuidanceCommand | None = None
             self.create_timer(p.dt_ctrl, self.guarded(self._tick), clock=self.steady)
+        self.create_subscription(VesselState, self._state_topic, self.guarded(self._on_state), q)
+        self.create_subscription(GuidanceCommand, self._cmd_topic, self.guarded(self._on_command), q)
         self.get_logger().info(f"vessel {i}, {self.mode}; o_u = {p.surge.o:g} N, o_r = {p.yaw.o:g} N m")
 
     # ---- inputs -------------------------------------------------------------------------------

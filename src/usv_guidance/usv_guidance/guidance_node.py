@@ -80,11 +80,6 @@ class GuidanceNode(VesselNode):
         self._setup_events()
         self._pub_bc = self.create_publisher(NeighborBroadcast, rc.broadcast_topic(i), q)
         self._pub_cmd = self.create_publisher(GuidanceCommand, rc.command_topic(i), q)
-        self.create_subscription(VesselState, self._state_topic, self.guarded(self._on_state), q)
-        self.create_subscription(Contacts, self._contacts_topic, self.guarded(self._on_contacts), q)
-        for j in self.neighbor_ids:
-            self.create_subscription(NeighborBroadcast, rc.broadcast_topic(j), self.guarded(self._make_on_broadcast(j)),
-                                     q)
         self._bc_msg = NeighborBroadcast(vessel_id=i, hand_point=p.neighbor_hand)
         self._bc_msg.header.frame_id = FRAME
         self._cmd_msg = GuidanceCommand(vessel_id=i)
@@ -101,6 +96,12 @@ class GuidanceNode(VesselNode):
             self._latest_contacts: Contact | None = None
             self._latest_bc: dict[int, Broadcast] = {}
             self.create_timer(p.dt_ctrl, self.guarded(self._tick), clock=self.steady)
+        # inputs: own state and contacts, and the broadcasts of the communication neighbours only
+        self.create_subscription(VesselState, self._state_topic, self.guarded(self._on_state), q)
+        self.create_subscription(Contacts, self._contacts_topic, self.guarded(self._on_contacts), q)
+        for j in self.neighbor_ids:
+            self.create_subscription(NeighborBroadcast, rc.broadcast_topic(j), self.guarded(self._make_on_broadcast(j)),
+                                     q)
         self.get_logger().info(
             f"vessel {i} of {self.num_vessels}, {self.mode}; neighbours "
             f"{list(self.neighbor_ids) or 'none'} (a0 = {p.a0:g}), ell = {self.ell:g} m")
