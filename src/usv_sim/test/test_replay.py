@@ -20,6 +20,7 @@ import pytest
 import rclpy
 from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
@@ -158,7 +159,8 @@ class Listener:
     def __init__(self, domain: int, topics: dict[str, type]) -> None:
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=domain)
-        self.node = rclpy.create_node("replay_listener", context=self.ctx)
+        self.node = rclpy.create_node("replay_listener", context=self.ctx,
+                                      parameter_overrides=[Parameter("use_sim_time", value=True)])
         self.got: dict[str, list[tuple[float, bytes]]] = {t: [] for t in topics}
         self.clock: list[tuple[float, int]] = []
         for t, cls in topics.items():
@@ -265,14 +267,17 @@ def test_replay_all_messages_timing_clock(bag_and_expected, ros_env: dict[str, s
         assert values, "no /clock"
         assert all(b >= a for a, b in zip(values, values[1:]))
         assert values[0] == T0 and values[-1] == t_last  # the bag's span: its first to its last message
-        # 100 Hz of bag time is 1 kHz of wall time at rate 10: on a loaded machine overdue ticks are
-        # coalesced (never a burst of stale ones), so only rate 1 is held to the full tick count
-        assert len(set(values)) >= (0.9 if rate == 1.0 else 0.25) * (t_last - T0) / NS * 100
-        # every message's time was on /clock before the message arrived
-        clock_at = {v: a for a, v in lis.clock}
-        for topic, msgs in exp.items():
-            for (a, _), (t, _) in zip(lis.got[topic], msgs):
-                assert t in clock_at and clock_at[t] <= a + 0.05, (topic, t)
+        # grid ticks (10 ms of bag time) besides the messages' own times; overdue ticks are coalesced
+        # (never a burst of stale ones), so a stall of a loaded machine costs ticks: loose bounds
+        msg_times = {t for msgs in exp.values() for t, _ in msgs}
+        grid = {T0 + j * 10_000_000 for j in range(201)} - msg_times
+        ticks = set(values) & grid
+        print(f"rate {rate}: {len(ticks)} of {len(grid)} grid-only /clock ticks")
+        assert set(values) <= grid | msg_times and len(ticks) >= (0.5 if rate == 1.0 else 0.1) * len(grid)
+        # a node with use_sim_time follows it
+        assert lis.node.get_clock().now().nanoseconds == t_last
+        # every message's time is on /clock (published right before it: test_publish_order)
+        assert {t for msgs in exp.values() for t, _ in msgs} <= set(values)
     finally:
         if proc is not None and proc.poll() is None:
             proc.kill()
@@ -360,4 +365,58 @@ def test_replay_library_stop_event(bag_and_expected, ros_domain: int) -> None:
         assert seen and all(0.0 <= p.fraction <= 1.0 for p in seen)
         assert [p.pass_index for p in seen if p.done] == [1, 2]
     finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+class _Sink:
+    """Stands in for a publisher: notes what is published, in one list shared by all sinks."""
+
+    def __init__(self, name: str, log: list[tuple[str, object]]) -> None:
+        self.name, self.log = name, log
+        self.qos_profile = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+    def publish(self, msg: object) -> None:
+        if isinstance(msg, Clock):
+            self.log.append((self.name, msg.clock.sec * NS + msg.clock.nanosec))
+        else:
+            self.log.append((self.name, msg))
+
+
+def test_publish_order(bag_and_expected, ros_domain: int) -> None:
+    """The publish sequence: /clock monotone on the grid, each message right after a /clock of its
+    own time, messages in log-time order, the pass ending on the last message's time."""
+    run_dir, exp = bag_and_expected
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=ros_domain)
+    node = None
+    try:
+        node = rclpy.create_node("order", context=ctx)
+        opts = rp.ReplayOptions(rate=2.0, clock_rate=50.0)
+        plan = rp.plan_replay(run_dir, options=opts)
+        r = rp.Replayer(node=node, plan=plan, options=opts)
+        log: list[tuple[str, object]] = []
+        r.clock_pub = _Sink("/clock", log)
+        r.pubs = {t: _Sink(t, log) for t in r.pubs}
+        stats = r.run()
+        assert not stats.interrupted and stats.published == len(plan.messages)
+        clocks = [v for n, v in log if n == "/clock"]
+        assert clocks == sorted(clocks) and clocks[0] == T0 and clocks[-1] == plan.t_end_ns
+        assert len(set(clocks)) == len(clocks)
+        on_grid = {T0 + j * 20_000_000 for j in range(101)}
+        times = {t for t, _, _ in plan.messages}
+        assert set(clocks) <= on_grid | times
+        assert len(on_grid & set(clocks)) >= 0.5 * len(on_grid)  # 25 ms wall period: few coalesced
+        sent = [(n, d) for n, d in log if n != "/clock"]
+        assert sent == [(topic, d) for _, topic, d in plan.messages]
+        last_clock = None
+        for n, v in log:
+            if n == "/clock":
+                last_clock = v
+            else:
+                t = next(t for t, topic, d in plan.messages if d is v)
+                assert last_clock == t, (n, t, last_clock)
+        print(stats.summary(plan, opts.rate))
+    finally:
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown(context=ctx)
