@@ -22,8 +22,10 @@ def guidance_node_parameters(sc: Scenario, i: int) -> dict:
 
 
 def controller_node_parameters(sc: Scenario, i: int) -> dict:
-    """Flat parameters of vessel index i's controller node (ControllerParams)."""
-    return encode(fleet.controller_params(sc, i))
+    """Flat parameters of vessel index i's controller node (ControllerParams plus node settings)."""
+    flat = encode(fleet.controller_params(sc, i))
+    flat["num_vessels"] = sc.N
+    return flat
 
 
 def node_names(sc: Scenario) -> list[tuple[str, str]]:

@@ -213,8 +213,11 @@ class GraphCfg:
         return tuple((j, a) for j, a in enumerate(self.A[i]) if a > 0.0)
 
     def degree(self, i: int) -> float:
-        """``d_i = sum_j a_ij + a_i0`` (R3); > 0 for every valid graph."""
-        return math.fsum(self.A[i]) + self.a0[i]
+        """``d_i = sum_j a_ij + a_i0`` (R3); > 0 for every valid graph.
+
+        Summed exactly as ``GuidanceParams.degree`` does (neighbours in id order, then a_i0), so the
+        hand distances of the simulator and of the nodes agree to the bit for any weights."""
+        return float(sum(w for _, w in self.neighbors(i)) + self.a0[i])
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
