@@ -227,6 +227,7 @@ def analyze(bag: Path | str, out: Path | str, *, force: bool = False, figures: b
 
     Input errors (no bag, no run in it, ``out`` not empty) raise before anything is written.
     """
+    from .atomic import write_text
     from .figures import write_figures
     from .metrics import MetricsConfig, write_metrics
     from .report import write_report
@@ -238,7 +239,6 @@ def analyze(bag: Path | str, out: Path | str, *, force: bool = False, figures: b
     metrics = run_metrics(rec, sc, summary)
     with atomic_dir(out, force=force) as tmp:
         write_metrics(metrics, tmp / "metrics.json")
-        from .atomic import write_text
         write_text(tmp / "analysis.json", json.dumps(summary.to_json(), indent=2, allow_nan=False) + "\n")
         figs = tuple(write_figures(rec, MetricsConfig.from_scenario(sc), tmp / "figures")) if figures else ()
         write_report(tmp / "report.html", metrics=metrics, scenario=sc, summary=summary, figures=figs)

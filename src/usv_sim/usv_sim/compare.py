@@ -119,13 +119,14 @@ def expand_inputs(paths: Sequence[Path]) -> list[tuple[str, Path]]:
             out.append((p.resolve().name, p))
         else:
             raise CompareError(f"{p}: no metrics.json and no ablation.json (not a run or ablation directory)")
-    if len(paths) > 1:  # same label twice (e.g. two ablation dirs): qualify by the parent directory
-        seen: dict[str, int] = {}
-        for lab, _ in out:
-            seen[lab] = seen.get(lab, 0) + 1
-        out = [(f"{lab} ({d.resolve().parent.parent.name if (d.parent.name == 'runs') else d.resolve().parent.name})"
-                if seen[lab] > 1 else lab, d) for lab, d in out]
-    return out
+    labels = [lab for lab, _ in out]
+    return [(f"{lab} ({_origin(d)})" if labels.count(lab) > 1 else lab, d) for lab, d in out]
+
+
+def _origin(run_dir: Path) -> str:
+    """What tells two runs of one label apart: the ablation directory (of runs/<line>/), else the parent."""
+    d = run_dir.resolve()
+    return d.parent.parent.name if d.parent.name == "runs" else d.parent.name
 
 
 def load_runs(paths: Sequence[Path]) -> list[RunInput]:
@@ -390,7 +391,7 @@ def html_page(runs: Sequence[RunInput], rows: Sequence[Row], plots: Sequence[Pat
             "fraction and convergence time (never = worst); higher for distances; yes for pass flags</p>"
             f'<div class="scroll">{tbl}</div><h2>Runs</h2><ol style="list-style:none;padding-left:0">{run_list}</ol>'
             f"<h2>Time series</h2>{figs}")
-    return page(f"usvf compare: {len(runs)} runs", body)
+    return page(f"usvf compare: {len(runs)} runs", body, wide=len(runs) > 6)
 
 
 def table_json(runs: Sequence[RunInput], rows: Sequence[Row]) -> dict[str, Any]:
