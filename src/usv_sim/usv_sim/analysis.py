@@ -195,7 +195,8 @@ def decode(bag_path: Path | str) -> tuple[Any, Any, BagSummary]:
     try:
         run = bagmod.decode_run(bag)
     except LookupError as exc:
-        raise NotARunBagError(f"{bag_path}: an MCAP bag, but no run of usv-formation ({exc})") from exc
+        raise NotARunBagError(f"{bag_path}: an MCAP bag, but no run of usv-formation in it "
+                              f"(no {bagmod.SCENARIO_TOPIC} message: the plant published nothing)") from exc
     except ValueError as exc:
         raise NotARunBagError(f"{bag_path}: no run can be decoded ({exc})") from exc
     reader = bagmod.BagReader(bag)
