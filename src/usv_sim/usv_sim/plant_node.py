@@ -466,7 +466,7 @@ class PlantNode(Node):
         self._m_clock = ClockMsg()
 
     def _publish_step(self) -> None:
-        """/clock t_k, /formation_reference k, then per vessel state k, contacts k, odom."""
+        """/clock t_k, /formation_reference k, per vessel state k and contacts k (none at k = K), odom."""
         if not hasattr(self, "_m_state"):
             self._messages()
         k = self.k
@@ -498,6 +498,8 @@ class PlantNode(Node):
             st.k, st.x, st.y, st.psi, st.u, st.v, st.r = k, x, y, psi, u, v, r
             st.x_dot, st.y_dot = vg[i]
             self.pub_state[i].publish(st)
+            if k == self.K:  # the final state closes the run: no step K is computed, so no contacts
+                continue
             ids = [j + 1 for j in range(N) if j != i and in_range(x, y, [positions[j]], rng)]
             obst = in_range(x, y, self.obstacles, rng)
             ct = self._m_contacts[i]
@@ -509,16 +511,19 @@ class PlantNode(Node):
             ct.obstacle_x = [o[0] for o in obst]
             ct.obstacle_y = [o[1] for o in obst]
             self.pub_contacts[i].publish(ct)
-            if odom:
-                od = self._m_odom[i]
-                od.header.stamp.sec, od.header.stamp.nanosec = sec, nsec
-                p = od.pose.pose
-                p.position.x, p.position.y = x, y
-                q = p.orientation
-                q.x, q.y, q.z, q.w = yaw_quaternion(psi)
-                tw = od.twist.twist
-                tw.linear.x, tw.linear.y, tw.angular.z = u, v, r
-                self.pub_odom[i].publish(od)
+        if not odom:
+            return
+        for i in range(N):
+            _, _, psi, u, v, r = xs[i]
+            od = self._m_odom[i]
+            od.header.stamp.sec, od.header.stamp.nanosec = sec, nsec
+            p = od.pose.pose
+            p.position.x, p.position.y = positions[i]
+            q = p.orientation
+            q.x, q.y, q.z, q.w = yaw_quaternion(psi)
+            tw = od.twist.twist
+            tw.linear.x, tw.linear.y, tw.angular.z = u, v, r
+            self.pub_odom[i].publish(od)
 
     def wait_acked(self, timeout_s: float = 5.0) -> bool:
         """Block until every reliable publisher's samples are acknowledged (before exiting)."""
