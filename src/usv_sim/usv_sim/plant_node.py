@@ -511,19 +511,18 @@ class PlantNode(Node):
             ct.obstacle_x = [o[0] for o in obst]
             ct.obstacle_y = [o[1] for o in obst]
             self.pub_contacts[i].publish(ct)
-        if not odom:
-            return
-        for i in range(N):
-            _, _, psi, u, v, r = xs[i]
-            od = self._m_odom[i]
-            od.header.stamp.sec, od.header.stamp.nanosec = sec, nsec
-            p = od.pose.pose
-            p.position.x, p.position.y = positions[i]
-            q = p.orientation
-            q.x, q.y, q.z, q.w = yaw_quaternion(psi)
-            tw = od.twist.twist
-            tw.linear.x, tw.linear.y, tw.angular.z = u, v, r
-            self.pub_odom[i].publish(od)
+        if odom:
+            for i in range(N):
+                _, _, psi, u, v, r = xs[i]
+                od = self._m_odom[i]
+                od.header.stamp.sec, od.header.stamp.nanosec = sec, nsec
+                p = od.pose.pose
+                p.position.x, p.position.y = positions[i]
+                q = p.orientation
+                q.x, q.y, q.z, q.w = yaw_quaternion(psi)
+                tw = od.twist.twist
+                tw.linear.x, tw.linear.y, tw.angular.z = u, v, r
+                self.pub_odom[i].publish(od)
 
     def wait_acked(self, timeout_s: float = 5.0) -> bool:
         """Block until every reliable publisher's samples are acknowledged (before exiting)."""
