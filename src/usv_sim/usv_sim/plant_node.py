@@ -237,8 +237,8 @@ class PlantNode(Node):
         self.step_timeout: float = self._param(
             "step_timeout", "double", 30.0, "s; lockstep: FATAL when an input of a step is missing this long",
             lo=1e-3, hi=1e6)
-        self.odom_every: int = self._param("odom_every", "integer", 1,
-                                           "publish /usv<i>/odom every this many control steps", lo=1, hi=10**9)
+        self.odom_every: int = self._param("odom_every", "integer", 10,
+                                           "publish /usv<i>/odom every this many control steps (10 Hz at dt 0.01)", lo=1, hi=10**9)
         self.use_recorder: bool = self._param(
             "recorder", "bool", True, "lockstep: wait for the recorder (graph, flow control by its progress)")
         self.graph_timeout: float = self._param(
