@@ -1,7 +1,13 @@
-"""plant_node: parameters, expected graph, contacts, FATAL paths (docs/PROTOCOL.md)."""
+"""plant_node: parameters, expected graph, contacts, FATAL paths (docs/PROTOCOL.md).
+
+The FATAL paths run the plant with the real guidance and controller nodes (system_runs.py): a
+vessel whose nodes were never started, a controller that goes away in the middle of the run,
+a non-finite quantized_input published into the running system.
+"""
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -10,7 +16,9 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from lockstep_stubs import StubController, StubGuidance, run_in_process  # noqa: E402
+from system_runs import run_in_process  # noqa: E402
+from usv_formation_msgs.msg import QuantizedInput  # noqa: E402
+from usv_guidance import ros_common as rc  # noqa: E402
 
 from usv_sim import fleet  # noqa: E402
 from usv_sim.params import write_params  # noqa: E402
@@ -97,8 +105,8 @@ def test_contacts_are_what_batch_passes():
 
 
 def test_graph_timeout_names_the_missing_nodes(short_params, ros_domain):
-    """Only vessels 1..4 present: the plant names vessel 5's nodes (FATAL, exit 3)."""
-    res = run_in_process(short_params, ros_domain, factories=(StubGuidance, StubController), vessels=[1, 2, 3, 4],
+    """Only vessels 1..4 started: the plant names vessel 5's nodes (FATAL, exit 3)."""
+    res = run_in_process(short_params, ros_domain, vessels=[1, 2, 3, 4],
                          plant_args=("-p", "recorder:=false", "-p", "expected_graph_timeout:=1.5"), timeout_s=30)
     assert res["code"] == 3
     assert "graph incomplete" in res["reason"]
@@ -107,26 +115,32 @@ def test_graph_timeout_names_the_missing_nodes(short_params, ros_domain):
 
 
 def test_step_timeout_names_the_silent_controller(short_params, ros_domain):
-    class Silent2(StubController):
-        def _try(self, k: int) -> None:
-            if self.i == 2 and k == 7:
-                return
-            super()._try(k)
-
-    res = run_in_process(short_params, ros_domain, factories=(StubGuidance, Silent2), step_timeout=1.0,
+    """usv2's controller goes away after answering k = 0..6: the plant waits at k = 7 and names it."""
+    res = run_in_process(short_params, ros_domain, goes_away={"/usv2/controller_node": 7}, step_timeout=1.0,
                          timeout_s=40)
+    assert res["gone"] == ["/usv2/controller_node"]
     assert res["code"] == 3
     assert "k = 7" in res["reason"] and "controller_node of usv2 did not answer" in res["reason"]
     assert "usv1" not in res["reason"]
 
 
 def test_bad_input_is_fatal_naming_sender_and_step(short_params, ros_domain):
-    class NaN3(StubController):
-        def _try(self, k: int) -> None:
-            if self.i == 3 and k == 4:
-                self.o = (float("nan"), self.o[1])
-            super()._try(k)
+    """A non-finite quantized_input of vessel 3 at k = 4, published into the running system, is FATAL."""
+    sent: list[int] = []
 
-    res = run_in_process(short_params, ros_domain, factories=(StubGuidance, NaN3), timeout_s=40)
-    assert res["code"] == 3
+    def inject(nodes, probe):
+        # usv3's controller answered k = 0..3 and left: the plant waits at k = 4 for vessel 3
+        if sent or nodes["/plant_node"].k != 4:
+            return
+        pub = probe.create_publisher(QuantizedInput, rc.input_topic(3), rc.data_qos(rc.LOCKSTEP))
+        m = QuantizedInput(vessel_id=3, k=4, n_u=1, n_r=-1, o_u=math.nan, o_r=0.5)
+        m.header.stamp.sec, m.header.stamp.nanosec = 0, 40_000_000
+        pub.publish(m)
+        sent.append(4)
+
+    res = run_in_process(short_params, ros_domain, goes_away={"/usv3/controller_node": 4}, on_spin=inject,
+                         timeout_s=40)
+    assert sent == [4]
+    assert res["code"] == 3, res["reason"]
     assert "/usv3/controller_node" in res["reason"] and "step 4" in res["reason"]
+    assert "non-finite" in res["reason"]

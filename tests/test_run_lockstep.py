@@ -1,8 +1,7 @@
 """The distributed system in lockstep: parity with the batch simulator, `usvf run`, faults, signals.
 
-The guidance and controller nodes are the real ones (usv_guidance.guidance_node,
-usv_control.controller_node) when they are installed, else the protocol stubs of
-lockstep_stubs.py (the in-process parity test runs with the stubs in any case).
+Every node is the real one (usv_sim.plant_node, usv_guidance.guidance_node,
+usv_control.controller_node), in process (system_runs.run_in_process) or as `usvf run` children.
 """
 
 from __future__ import annotations
@@ -20,8 +19,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from lockstep_stubs import (StubController, StubGuidance, real_factories, run_in_process,  # noqa: E402
-                            stub_env)
+from system_runs import BUILDS, children, run_in_process, usvf, wait_stepping  # noqa: E402
 
 from usv_sim.batch import simulate  # noqa: E402
 from usv_sim.params import write_params  # noqa: E402
@@ -29,8 +27,6 @@ from usv_sim.scenario import load_scenario  # noqa: E402
 
 VENV_BIN = Path(sys.executable).parent
 SHORT = ["sim.T=2.0", "metrics.ss_window=1.0"]
-REAL = real_factories()
-IMPL = "real" if REAL is not None else "stub"
 
 
 def _sets(extra: list[str] = ()) -> list[str]:
@@ -50,22 +46,13 @@ def short():
     return sc, simulate(sc)
 
 
-@pytest.fixture
-def run_env(ros_env):
-    env = dict(ros_env)
-    if REAL is None:
-        env.update(stub_env())
-    return env
-
-
 # ---- (a) in-process: plant + every node on one executor --------------------------------------
-@pytest.mark.parametrize("impl", ["stub", pytest.param("real", marks=pytest.mark.skipif(
-    REAL is None, reason="usv_guidance.guidance_node / usv_control.controller_node not there yet"))])
-def test_in_process_lockstep_equals_batch(impl, short, tmp_path, ros_domain):
+@pytest.mark.parametrize("build", BUILDS)
+def test_in_process_lockstep_equals_batch(build, short, tmp_path, ros_domain):
+    """The real nodes (from params files, or from parameter_overrides) reproduce usv_sim.batch.simulate bitwise."""
     sc, rec = short
     write_params(sc, tmp_path)
-    factories = (StubGuidance, StubController) if impl == "stub" else REAL
-    res = run_in_process(tmp_path, ros_domain, factories=factories)
+    res = run_in_process(tmp_path, ros_domain, build=build)
     assert res["code"] == 0, res["reason"]
     X = _positions(res["states"], sc.N, sc.sim.K)
     assert X.shape == rec.X.shape
@@ -74,28 +61,6 @@ def test_in_process_lockstep_equals_batch(impl, short, tmp_path, ros_domain):
 
 
 # ---- helpers for `usvf run` -------------------------------------------------------------------
-def _usvf(args: list[str], env: dict, **kw) -> subprocess.Popen:
-    return subprocess.Popen([str(VENV_BIN / "usvf"), *args], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, **kw)
-
-
-def _wait_stepping(out: Path, proc: subprocess.Popen, timeout: float = 90.0) -> None:
-    """Until the plant logs that the graph is complete (stepping has begun)."""
-    t_end = time.monotonic() + timeout
-    logs = out / "logs"
-    while time.monotonic() < t_end:
-        assert proc.poll() is None, proc.communicate()
-        for f in (logs.glob("*.log") if logs.exists() else ()):
-            if "graph complete" in f.read_text(errors="replace"):
-                return
-        time.sleep(0.1)
-    raise AssertionError("stepping did not begin")
-
-
-def _children(out: Path) -> list[dict]:
-    return json.loads((out / "logs" / "children.json").read_text())["children"]
-
-
 def _decode_all(bag: Path) -> tuple[int, int]:
     """Decode every message with mcap + mcap_ros2 and with rosbags; (count, count)."""
     from mcap.reader import make_reader
@@ -169,10 +134,10 @@ def _probe_broadcast_subscriptions(domain: int, node: str = "guidance_node", ns:
 
 # ---- (b) + (c): `usvf run` in process isolation ---------------------------------------------------
 @pytest.mark.slow
-def test_usvf_run_process_isolation_matches_sim(short, tmp_path, run_env, ros_domain):
+def test_usvf_run_process_isolation_matches_sim(short, tmp_path, ros_env, ros_domain):
     sc, rec = short
     out = tmp_path / "run"
-    proc = _usvf(["run", "default", *_sets(), "--out", str(out), "--no-figures", "--isolation", "process"], run_env)
+    proc = usvf(["run", "default", *_sets(), "--out", str(out), "--no-figures", "--isolation", "process"], ros_env)
     try:
         # (c) the graph honours the adjacency: /usv2/guidance_node listens to 1 and 4 only
         subs, on4 = _probe_broadcast_subscriptions(ros_domain)
@@ -183,7 +148,7 @@ def test_usvf_run_process_isolation_matches_sim(short, tmp_path, run_env, ros_do
     assert proc.returncode == 0, stdout + stderr
     assert subs == {"/usv1/broadcast", "/usv4/broadcast"}
     assert {n for n in on4 if n.endswith("guidance_node")} == {"/usv2/guidance_node"}
-    assert len(_children(out)) == 2 * sc.N + 1
+    assert len(children(out)) == 2 * sc.N + 1
 
     from usv_sim import bag
     got, sc2 = bag.read_run_record(out / "bag")
@@ -205,7 +170,7 @@ def test_usvf_run_process_isolation_matches_sim(short, tmp_path, run_env, ros_do
     assert n1 == n2 > 0 and f"message_count: {n1}" in meta
 
     m = json.loads((out / "metrics.json").read_text())
-    simm = json.loads(_sim_metrics(tmp_path, run_env))
+    simm = json.loads(_sim_metrics(tmp_path, ros_env))
     for key in ("formation_rms_ss", "min_pair_distance", "min_obstacle_distance", "pass"):
         assert m[key] == simm[key], key
     assert set(simm) <= set(m)
@@ -222,22 +187,22 @@ def _sim_metrics(tmp_path: Path, env: dict) -> str:
 
 
 @pytest.mark.slow
-def test_usvf_run_hosts_match_sim_and_realtime_runs(short, tmp_path, run_env):
+def test_usvf_run_hosts_match_sim_and_realtime_runs(short, tmp_path, ros_env):
     """vessel and single isolation reproduce usvf sim; a realtime single-host run ends and counts ticks."""
     sc, rec = short
     from usv_sim import bag
     for isolation in ("vessel", "single"):
         out = tmp_path / isolation
-        proc = _usvf(["run", "default", *_sets(), "--out", str(out), "--no-figures", "--isolation", isolation],
-                     run_env)
+        proc = usvf(["run", "default", *_sets(), "--out", str(out), "--no-figures", "--isolation", isolation],
+                    ros_env)
         stdout, stderr = proc.communicate(timeout=240)
         assert proc.returncode == 0, stdout + stderr
-        assert len(_children(out)) == {"vessel": sc.N + 1, "single": 1}[isolation]
+        assert len(children(out)) == {"vessel": sc.N + 1, "single": 1}[isolation]
         got, _ = bag.read_run_record(out / "bag")
         assert np.array_equal(got.X, rec.X), isolation
     out = tmp_path / "realtime"
-    proc = _usvf(["run", "default", *_sets(), "--out", str(out), "--isolation", "single", "--mode", "realtime",
-                  "--no-record"], run_env)
+    proc = usvf(["run", "default", *_sets(), "--out", str(out), "--isolation", "single", "--mode", "realtime",
+                 "--no-record"], ros_env)
     stdout, stderr = proc.communicate(timeout=240)
     assert proc.returncode == 0, stdout + stderr
     summary = json.loads((out / "run.json").read_text())
@@ -249,14 +214,14 @@ def test_usvf_run_hosts_match_sim_and_realtime_runs(short, tmp_path, run_env):
 
 # ---- (d) a controller process dies ------------------------------------------------------------
 @pytest.mark.slow
-def test_killed_controller_is_named(tmp_path, run_env):
+def test_killed_controller_is_named(tmp_path, ros_env):
     out = tmp_path / "run"
-    proc = _usvf(["run", "default", "--set", "sim.T=30.0", "--set", "metrics.ss_window=1.0", "--out", str(out),
-                  "--no-figures", "--step-timeout", "60"], run_env)
+    proc = usvf(["run", "default", "--set", "sim.T=30.0", "--set", "metrics.ss_window=1.0", "--out", str(out),
+                 "--no-figures", "--step-timeout", "60"], ros_env)
     try:
-        _wait_stepping(out, proc)
+        wait_stepping(out, proc)
         time.sleep(1.0)
-        victim = next(c for c in _children(out) if c["name"] == "usv3_controller")
+        victim = next(c for c in children(out) if c["name"] == "usv3_controller")
         os.kill(victim["pid"], signal.SIGKILL)
         stdout, stderr = proc.communicate(timeout=120)
     finally:
@@ -264,7 +229,7 @@ def test_killed_controller_is_named(tmp_path, run_env):
             proc.kill()
     assert proc.returncode not in (0, None)
     assert "controller_node of usv3" in stderr and "SIGKILL" in stderr, stderr
-    for c in _children(out):  # nobody left behind
+    for c in children(out):  # nobody left behind
         with pytest.raises(ProcessLookupError):
             os.kill(c["pid"], 0)
     from usv_sim import bag
@@ -276,12 +241,12 @@ def test_killed_controller_is_named(tmp_path, run_env):
 
 # ---- (e) Ctrl-C ----------------------------------------------------------------------------------
 @pytest.mark.slow
-def test_sigint_gives_130_and_a_complete_bag(tmp_path, run_env):
+def test_sigint_gives_130_and_a_complete_bag(tmp_path, ros_env):
     out = tmp_path / "run"
-    proc = _usvf(["run", "default", "--set", "sim.T=30.0", "--set", "metrics.ss_window=1.0", "--out", str(out),
-                  "--no-figures", "--isolation", "vessel"], run_env)
+    proc = usvf(["run", "default", "--set", "sim.T=30.0", "--set", "metrics.ss_window=1.0", "--out", str(out),
+                 "--no-figures", "--isolation", "vessel"], ros_env)
     try:
-        _wait_stepping(out, proc)
+        wait_stepping(out, proc)
         time.sleep(1.0)
         proc.send_signal(signal.SIGINT)
         stdout, stderr = proc.communicate(timeout=120)
@@ -289,7 +254,7 @@ def test_sigint_gives_130_and_a_complete_bag(tmp_path, run_env):
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 130, stdout + stderr
-    for c in _children(out):
+    for c in children(out):
         with pytest.raises(ProcessLookupError):
             os.kill(c["pid"], 0)
     assert (out / "bag" / "metadata.yaml").exists()

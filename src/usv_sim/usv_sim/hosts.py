@@ -1,8 +1,10 @@
 """Several nodes of the system in one process on one executor (``usvf run --isolation vessel|single``).
 
 * ``vessel`` host: the guidance and controller node of one vessel;
-* ``single`` host: the plant and every vessel's guidance and controller node;
-* ``node`` host: one guidance or controller node (with the testing hook below).
+* ``single`` host: the plant and every vessel's guidance and controller node.
+
+The nodes are the real ones: ``usv_guidance.guidance_node.GuidanceNode``,
+``usv_control.controller_node.ControllerNode`` and ``usv_sim.plant_node.PlantNode``.
 
 Each node is built with its own parameters, exactly as a separate process would get them:
 ``cli_args = ['--ros-args', '-r', '__ns:=/usv<i>', '--params-file', <its usvf params file>,
@@ -12,9 +14,6 @@ default; it costs about a third of a SingleThreadedExecutor's CPU per message he
 The host ends when one of its nodes finishes (``exit_code`` set, or SystemExit raised in a
 callback), when the plant reports DONE (the host's watcher sees the RunEvent), or on a FATAL
 event. Exit codes: 0 done, 2 bad parameters, 3 FATAL, 1 an unexpected exception, 130 interrupted.
-
-Testing hook: ``USVF_NODE_FACTORIES="module:GuidanceClass,module:ControllerClass"`` replaces the
-guidance and controller node classes (e.g. protocol stubs while the real nodes are not there).
 
 Usage::
 
@@ -27,8 +26,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import importlib
-import os
 import logging
 import signal
 import sys
@@ -42,8 +39,10 @@ import yaml
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from usv_control.controller_node import ControllerNode
 from usv_formation_msgs.msg import RunEvent
 from usv_guidance import ros_common as rc
+from usv_guidance.guidance_node import GuidanceNode
 from usv_guidance.ros_common import ParameterError
 
 from .plant_node import EXIT_FATAL, EXIT_INTERRUPTED, EXIT_OK, EXIT_PARAMS, PlantNode
@@ -54,10 +53,12 @@ EXECUTORS = ("events", "single")
 
 
 def node_cli_args(params_file: Path | str, *, namespace: str | None = None, mode: str = rc.LOCKSTEP,
-                  step_timeout: float | None = None, extra: Sequence[str] = (), sim_time: bool = True) -> list[str]:
-    """The ``--ros-args`` of one node: its namespace, params file, mode, step timeout, sim time (lockstep).
+                  step_timeout: float | None = None, extra: Sequence[str] = (), sim_time: bool = False) -> list[str]:
+    """The ``--ros-args`` of one node: its namespace, params file, mode, step timeout, sim time.
 
-    The plant is the clock source: ``sim_time=False`` (its own waits run on the steady clock anyway).
+    Off by default: the plant is the clock source, every message carries t_k = k dt_ctrl in its
+    stamp and no node reads its ROS clock, so ``use_sim_time`` would only add one /clock callback
+    per node and step (11 of 42 callbacks per step in a 5-vessel single host).
     """
     args = ["--ros-args"]
     if namespace:
@@ -80,43 +81,15 @@ def num_vessels(params_dir: Path) -> int:
     return n
 
 
-#: Testing hook: "module:GuidanceClass,module:ControllerClass" replaces the node classes.
-FACTORIES_ENV = "USVF_NODE_FACTORIES"
-
-
-def _node_classes() -> tuple[type, type]:
-    spec = os.environ.get(FACTORIES_ENV)
-    if spec:
-        out = []
-        for item in spec.split(","):
-            mod, _, cls = item.strip().partition(":")
-            out.append(getattr(importlib.import_module(mod), cls))
-        return out[0], out[1]
-    from usv_control.controller_node import ControllerNode
-    from usv_guidance.guidance_node import GuidanceNode
-    return GuidanceNode, ControllerNode
-
-
-NodeFactory = Callable[..., Node]
-
-
 def vessel_nodes(i: int, params_dir: Path, *, context: Context, mode: str, step_timeout: float | None,
-                 factories: tuple[NodeFactory, NodeFactory] | None = None, only: str | None = None,
                  **node_kwargs: Any) -> list[Node]:
-    """Guidance and controller node of vessel i (1-based), each with its own params file.
-
-    ``only``: "guidance" or "controller" builds just that one.
-    """
-    G, C = factories if factories is not None else _node_classes()
+    """GuidanceNode and ControllerNode of vessel i (1-based), each with its own params file."""
     ns = rc.ns(i)
     extra = ["-p", f"num_vessels:={num_vessels(params_dir)}"]
-    out: list[Node] = []
-    for kind, cls in (("guidance", G), ("controller", C)):
-        if only is None or only == kind:
-            out.append(cls(context=context, use_global_arguments=False, **node_kwargs,
-                           cli_args=node_cli_args(params_dir / f"usv{i}_{kind}.yaml", namespace=ns, mode=mode,
-                                                  step_timeout=step_timeout, extra=extra)))
-    return out
+    return [cls(context=context, use_global_arguments=False, **node_kwargs,
+                cli_args=node_cli_args(params_dir / f"usv{i}_{kind}.yaml", namespace=ns, mode=mode,
+                                       step_timeout=step_timeout, extra=extra))
+            for kind, cls in (("guidance", GuidanceNode), ("controller", ControllerNode))]
 
 
 def plant_node(params_dir: Path, *, context: Context, mode: str, step_timeout: float | None,
@@ -211,10 +184,8 @@ def spin_host(executor: Any, nodes: Sequence[Node], *, context: Context, poll_s:
     return code, reason
 
 
-def run_host(kind: str, params_dir: Path, *, vessel: int | None = None, node: str | None = None,
-             mode: str = rc.LOCKSTEP,
-             step_timeout: float | None = None, executor: str = "events", plant_args: Sequence[str] = (),
-             factories: tuple[NodeFactory, NodeFactory] | None = None) -> int:
+def run_host(kind: str, params_dir: Path, *, vessel: int | None = None, mode: str = rc.LOCKSTEP,
+             step_timeout: float | None = None, executor: str = "events", plant_args: Sequence[str] = ()) -> int:
     """Build the nodes of one host on a fresh Context and spin them on one executor; the exit code.
 
     ``plant_args``: extra ROS arguments of the plant (single host), e.g. ``["-p", "recorder:=false"]``.
@@ -236,18 +207,12 @@ def run_host(kind: str, params_dir: Path, *, vessel: int | None = None, node: st
             if kind == "vessel":
                 if vessel is None:
                     raise ParameterError("vessel host: --vessel is required")
-                nodes += vessel_nodes(vessel, params_dir, factories=factories, **kw)
+                nodes += vessel_nodes(vessel, params_dir, **kw)
                 name = f"usvf_host_usv{vessel}"
-            elif kind == "node":
-                if vessel is None or node not in ("guidance", "controller"):
-                    raise ParameterError("node host: --vessel and --node guidance|controller are required")
-                g_or_c = vessel_nodes(vessel, params_dir, factories=factories, only=node, **kw)
-                nodes += g_or_c
-                name = f"usvf_host_usv{vessel}_{node}"
             elif kind == "single":
                 nodes.append(plant_node(params_dir, plant_args=plant_args, **kw))
                 for i in range(1, num_vessels(params_dir) + 1):
-                    nodes += vessel_nodes(i, params_dir, factories=factories, **kw)
+                    nodes += vessel_nodes(i, params_dir, **kw)
                 name = "usvf_host_single"
             else:
                 raise ParameterError(f"host kind: 'vessel' or 'single', got {kind!r}")
@@ -286,8 +251,7 @@ def run_host(kind: str, params_dir: Path, *, vessel: int | None = None, node: st
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``python -m usv_sim.hosts``."""
     p = argparse.ArgumentParser(prog="python -m usv_sim.hosts", description=__doc__.split("\n\n")[0])
-    p.add_argument("kind", choices=("vessel", "single", "node"))
-    p.add_argument("--node", choices=("guidance", "controller"), help="node host only: which node")
+    p.add_argument("kind", choices=("vessel", "single"))
     p.add_argument("--params", required=True, type=Path, help="directory written by `usvf params`")
     p.add_argument("--vessel", type=int, help="vessel number i (1-based), vessel host only")
     p.add_argument("--mode", choices=rc.MODES, default=rc.LOCKSTEP)
@@ -304,7 +268,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         cut = argv.index("--ros-args")
         argv, ros_args = argv[:cut], argv[cut:]
     a = build_parser().parse_args(argv)
-    return run_host(a.kind, a.params, vessel=a.vessel, node=a.node, mode=a.mode, step_timeout=a.step_timeout,
+    return run_host(a.kind, a.params, vessel=a.vessel, mode=a.mode, step_timeout=a.step_timeout,
                     executor=a.executor, plant_args=ros_args[1:])
 
 

@@ -11,10 +11,6 @@ The recorder runs in this process on its own Context and executor, spun by the m
 timeouts (never a blocking wait). Children get their own session (a terminal's Ctrl-C reaches
 only the orchestrator, which then stops them in order: SIGINT, SIGTERM, SIGKILL) and die with it
 (PR_SET_PDEATHSIG). Their stdout/stderr go to ``DIR/logs/<name>.log``.
-
-Testing hook: ``USVF_NODE_FACTORIES="module:GuidanceClass,module:ControllerClass"`` makes every
-isolation mode use those node classes (process mode then starts ``python -m usv_sim.hosts node``
-per node instead of the console scripts).
 """
 
 from __future__ import annotations
@@ -40,7 +36,6 @@ ISOLATIONS = ("process", "vessel", "single")
 EXIT_OK, EXIT_FAILED, EXIT_FATAL, EXIT_INTERRUPTED = 0, 1, 3, 130
 #: Seconds: children's own exit after DONE, then after SIGINT, after SIGTERM (then SIGKILL).
 STOP_GRACE = (5.0, 3.0, 2.0)
-FACTORIES_ENV = "USVF_NODE_FACTORIES"
 #: Seconds a realtime run waits after DONE for the recorder (nothing is guaranteed complete there).
 REALTIME_DRAIN_S = 3.0
 _PR_SET_PDEATHSIG = 1
@@ -126,7 +121,6 @@ def plan_children(sc: Scenario, params: Path, logs: Path, *, isolation: str, mod
     add("plant", "plant_node (/plant_node)",
         _exe("plant_node") + node_cli_args(params / "plant.yaml", mode=mode, step_timeout=step_timeout,
                                            extra=plant_args, sim_time=False), ["/plant_node"])
-    factories = os.environ.get(FACTORIES_ENV)
     for i in range(1, N + 1):
         ns = rc.ns(i)
         if isolation == "vessel":
@@ -136,12 +130,9 @@ def plan_children(sc: Scenario, params: Path, logs: Path, *, isolation: str, mod
             continue
         for kind in ("guidance", "controller"):
             fqn = f"{ns}/{kind}_node"
-            if factories:
-                argv = hosts + ["node", "--node", kind, "--vessel", str(i), "--params", str(params)] + tail_args
-            else:
-                argv = _exe(f"{kind}_node") + node_cli_args(
-                    params / f"usv{i}_{kind}.yaml", namespace=ns, mode=mode, step_timeout=step_timeout,
-                    extra=["-p", f"num_vessels:={N}"])
+            argv = _exe(f"{kind}_node") + node_cli_args(
+                params / f"usv{i}_{kind}.yaml", namespace=ns, mode=mode, step_timeout=step_timeout,
+                extra=["-p", f"num_vessels:={N}"])
             add(f"usv{i}_{kind}", f"{kind}_node of usv{i} ({fqn})", argv, [fqn])
     return children
 
