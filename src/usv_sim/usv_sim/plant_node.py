@@ -8,8 +8,10 @@ Lockstep (default) is a state machine driven only by callbacks and steady-clock 
 executor is never blocked): ``GRAPH`` (wait until every expected publisher and subscriber is
 visible) -> ``RECORDER`` (flow control: recorder progress >= k - RECORDER_WINDOW) -> publish step
 k -> ``INPUTS`` (wait for quantized_input k of every vessel) -> advance, k += 1 -> ``RECORDER``
-... -> DONE after state K. Realtime: a wall-clock timer at dt_ctrl publishes step k and
-integrates with the latest input levels (zero until the first); late ticks are counted.
+... -> DONE after state K. Realtime: ``GRAPH`` as in lockstep (and every state publisher matched:
+realtime data is VOLATILE, so a node or the recorder that is not there yet would miss step 0),
+then a wall-clock timer at dt_ctrl publishes step k and integrates with the latest input levels
+(zero until the first); late ticks are counted.
 
 Exit codes of :func:`main`: 0 done, 1 unexpected exception in a callback, 2 bad parameters or
 scenario, 3 FATAL (timeout, bad data, a FATAL event of another node), 130 interrupted.
@@ -175,7 +177,7 @@ class PlantNode(Node):
                      for i in range(1, N + 1)]
         self.sub_events = self.create_subscription(RunEvent, rc.EVENTS, self._on_event, rc.event_qos())
         self.recorder_progress = -1
-        if self.use_recorder and self.mode == rc.LOCKSTEP:
+        if self.use_recorder:  # lockstep flow control; realtime: only part of the expected graph
             self.sub_progress = self.create_subscription(UInt64, rc.RECORDER_PROGRESS, self._on_progress,
                                                          rc.event_qos())
 
@@ -192,19 +194,15 @@ class PlantNode(Node):
         self.worst_late = 0.0
         self.published_latched = False
 
-        if self.mode == rc.LOCKSTEP:
-            self.phase = GRAPH
-            self.expectations = expected_graph(sc, plant=self.fqn, recorder=self.use_recorder)
-            self.graph_t0 = time.monotonic()
-            self.graph_missing: list[str] = []
-            self.graph_warned = False
-            self.timer = self.create_timer(GRAPH_POLL_S, self._on_watchdog, clock=self.steady)
-        else:
-            self.phase = INPUTS
-            self._publish_latched()
-            self._publish_step()
-            self.t_start = time.monotonic()
-            self.timer = self.create_timer(self.dt, self._on_tick, clock=self.steady)
+        # both modes begin with the expected graph (realtime: so that nobody misses step 0)
+        self.phase = GRAPH
+        self.expectations = expected_graph(sc, plant=self.fqn, recorder=self.use_recorder)
+        self._state_listeners = [len(next(e.subscribers for e in self.expectations if e.topic == rc.state_topic(i)))
+                                 for i in range(1, N + 1)]
+        self.graph_t0 = time.monotonic()
+        self.graph_missing: list[str] = []
+        self.graph_warned = False
+        self.timer = self.create_timer(GRAPH_POLL_S, self._on_watchdog, clock=self.steady)
         self.get_logger().info(
             f"scenario {sc.name!r} ({self.scenario_file}): N = {N}, K = {self.K}, dt_ctrl = {self.dt} s, "
             f"mode {self.mode}, recorder {'on' if self.use_recorder else 'off'}")
@@ -301,6 +299,11 @@ class PlantNode(Node):
 
     def _check_graph(self) -> None:
         missing, extra = self.graph_status()
+        if not missing and self.mode == rc.REALTIME:
+            # realtime data is VOLATILE: the endpoints must be matched, not only visible
+            missing = [f"matched {self.fqn} on {rc.state_topic(i + 1)}: {n} of {want} subscribers"
+                       for i, (pub, want) in enumerate(zip(self.pub_state, self._state_listeners))
+                       if (n := pub.get_subscription_count()) < want]
         self.graph_missing = missing
         if missing:
             waited = time.monotonic() - self.graph_t0
@@ -314,6 +317,13 @@ class PlantNode(Node):
             self.get_logger().warning("unexpected endpoints of system nodes: " + "; ".join(extra))
         self.get_logger().info(f"graph complete after {time.monotonic() - self.graph_t0:.2f} s; starting")
         self._publish_latched()
+        if self.mode == rc.REALTIME:
+            self.timer.cancel()  # the graph poll (this callback's timer)
+            self.phase = INPUTS
+            self._publish_step()
+            self.t_start = time.monotonic()
+            self.timer = self.create_timer(self.dt, self._on_tick, clock=self.steady)
+            return
         self.phase = RECORDER
         self.t_start = time.monotonic()
         self._try_publish()
