@@ -48,7 +48,7 @@ def vessel_nodes(i: int, params_dir: Path, *, build: str, context: Context, mode
     if build != "overrides":
         raise ValueError(f"build: one of {BUILDS}, got {build!r}")
     sc = load_scenario(str(params_dir / "scenario.yaml"))
-    node_settings = {"mode": mode, "step_timeout": float(step_timeout), "use_sim_time": mode == rc.LOCKSTEP}
+    node_settings = {"mode": mode, "step_timeout": float(step_timeout)}  # no use_sim_time, as hosts.node_cli_args
     out: list[Node] = []
     for cls, flat, dc in ((GuidanceNode, guidance_node_parameters(sc, i - 1), GuidanceParams),
                           (ControllerNode, controller_node_parameters(sc, i - 1), ControllerParams)):

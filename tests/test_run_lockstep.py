@@ -161,10 +161,12 @@ def test_usvf_run_process_isolation_matches_sim(short, tmp_path, ros_env, ros_do
     steps = _steps_per_topic(out / "bag")
     for i in range(1, sc.N + 1):
         assert steps[f"/usv{i}/state"] == list(range(K + 1))
-        assert steps[f"/usv{i}/contacts"] == list(range(K + 1))
-        for t in ("quantized_input", "guidance_cmd", "controller_diag", "broadcast"):
-            ks = steps[f"/usv{i}/{t}"]
-            assert ks[:K] == list(range(K)) and len(set(ks)) == len(ks), t
+        # no contacts for the final state K: no node computes a step K (docs/PROTOCOL.md)
+        assert steps[f"/usv{i}/contacts"] == list(range(K))
+        for t in ("quantized_input", "guidance_cmd", "controller_diag"):
+            assert steps[f"/usv{i}/{t}"] == list(range(K)), t
+        ks = steps[f"/usv{i}/broadcast"]  # broadcast K (from state K) may come after the bag closed
+        assert ks[:K] == list(range(K)) and len(set(ks)) == len(ks)
     n1, n2 = _decode_all(out / "bag")
     meta = (out / "bag" / "metadata.yaml").read_text()
     assert n1 == n2 > 0 and f"message_count: {n1}" in meta
