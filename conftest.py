@@ -25,10 +25,16 @@ def ros_domain() -> int:
 
     Base: ROS_DOMAIN_ID of the run (test.sh picks one per run); each test gets the next id, so
     consecutive tests never see each other's late messages. Discovery stays on localhost.
+    ``USVF_TEST_DOMAIN_SPAN=n`` keeps the ids in base+1..base+n (cycling; a test then shares its
+    domain only with the test n places before it), e.g. BASE=70 SPAN=9: 71..79.
     """
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     base = int(os.environ.get("USVF_TEST_DOMAIN_BASE", os.environ.get("ROS_DOMAIN_ID", "0")))
-    return (base + 1 + next(_DOMAIN_COUNTER)) % 102
+    n = next(_DOMAIN_COUNTER)
+    span = os.environ.get("USVF_TEST_DOMAIN_SPAN")
+    if span:
+        n %= max(1, int(span))
+    return (base + 1 + n) % 102
 
 
 @pytest.fixture
