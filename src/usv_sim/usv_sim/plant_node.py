@@ -29,7 +29,7 @@ from typing import Any, Sequence
 import rclpy
 import yaml
 from builtin_interfaces.msg import Time
-from nav_msgs.msg import Odometry
+from nav_msgs.msg import Odometry, Path
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
@@ -40,9 +40,11 @@ from usv_formation_msgs.msg import (Contacts, FormationReference, Obstacles, Qua
                                     VesselState)
 from usv_guidance import ros_common as rc
 from usv_guidance.ros_common import ParameterError
+from visualization_msgs.msg import MarkerArray
 
-from . import fleet
+from . import fleet, viz
 from .scenario import Scenario, ScenarioError, load_scenario, scenario_to_dict
+from .viz import yaw_quaternion  # noqa: F401 - shared with the display paths (and re-exported)
 
 NODE_NAME = "plant_node"
 #: Fully qualified name of the recorder node (docs/PROTOCOL.md).
@@ -97,8 +99,12 @@ class Expectation:
     subscribers: set[str] = field(default_factory=set)
 
 
-def expected_graph(sc: Scenario, *, plant: str = "/plant_node", recorder: bool = True) -> list[Expectation]:
-    """Every expected endpoint of docs/PROTOCOL.md's topic table, by fully qualified node name."""
+def expected_graph(sc: Scenario, *, plant: str = "/plant_node", recorder: bool = True,
+                   viz: bool = True) -> list[Expectation]:
+    """Every expected endpoint of docs/PROTOCOL.md's topic table, by fully qualified node name.
+
+    ``viz``: the plant publishes /usv<i>/path and /usvf/markers (viz_rate > 0); their only
+    expected subscriber is the recorder (a viewer such as foxglove_bridge is never waited for)."""
     rec = {RECORDER_NODE} if recorder else set()
     N = sc.N
     out = [Expectation(rc.CLOCK, {plant}, set(rec)), Expectation(rc.REFERENCE, {plant}, set(rec)), Expectation(rc.OBSTACLES, {plant}, set(rec)),
@@ -115,9 +121,19 @@ def expected_graph(sc: Scenario, *, plant: str = "/plant_node", recorder: bool =
             Expectation(rc.input_topic(i), {c}, {plant} | rec),
             Expectation(rc.diagnostics_topic(i), {c}, set(rec)),
         ]
+    if viz:
+        out += [Expectation(rc.path_topic(i), {plant}, set(rec)) for i in range(1, N + 1)]
+        out.append(Expectation(rc.MARKERS, {plant}, set(rec)))
     if recorder:
         out.append(Expectation(rc.RECORDER_PROGRESS, {RECORDER_NODE}, {plant}))
     return out
+
+
+def viz_period(viz_rate: float, dt_ctrl: float) -> int:
+    """Control steps between two display updates: round(1/(viz_rate*dt_ctrl)), at least 1; 0 = off."""
+    if not viz_rate > 0:
+        return 0
+    return max(1, round(1.0 / (viz_rate * dt_ctrl)))
 
 
 def _fqn(namespace: str, name: str) -> str:
@@ -128,11 +144,6 @@ def stamp_of(k: int, dt_ns: int) -> Time:
     """header.stamp of step k: t_k = k * dt_ctrl, in integer nanoseconds (never accumulated)."""
     t = k * dt_ns
     return Time(sec=t // 1_000_000_000, nanosec=t % 1_000_000_000)
-
-
-def yaw_quaternion(psi: float) -> tuple[float, float, float, float]:
-    """(x, y, z, w) of a rotation by psi about +z."""
-    return 0.0, 0.0, math.sin(0.5 * psi), math.cos(0.5 * psi)
 
 
 class PlantNode(Node):
@@ -172,6 +183,15 @@ class PlantNode(Node):
         self.pub_state = [self.create_publisher(VesselState, rc.state_topic(i), dq) for i in range(1, N + 1)]
         self.pub_contacts = [self.create_publisher(Contacts, rc.contacts_topic(i), dq) for i in range(1, N + 1)]
         self.pub_odom = [self.create_publisher(Odometry, rc.odom_topic(i), dq) for i in range(1, N + 1)]
+        # display topics at viz_rate Hz of sim time: built only on those steps, refilled in place
+        self.viz_every = viz_period(self.viz_rate, self.dt)
+        self.pub_path: list[Any] = []
+        self.pub_markers: Any = None
+        if self.viz_every:
+            self.pub_path = [self.create_publisher(Path, rc.path_topic(i), dq) for i in range(1, N + 1)]
+            self.pub_markers = self.create_publisher(MarkerArray, rc.MARKERS, dq)
+            self.paths = [viz.PathBuffer(self.path_length) for _ in range(N)]
+            self.markers = viz.FleetMarkers(sc)
         self.subs = [self.create_subscription(QuantizedInput, rc.input_topic(i),
                                               (lambda m, i=i: self._on_input(i, m)), dq)
                      for i in range(1, N + 1)]
@@ -196,7 +216,7 @@ class PlantNode(Node):
 
         # both modes begin with the expected graph (realtime: so that nobody misses step 0)
         self.phase = GRAPH
-        self.expectations = expected_graph(sc, plant=self.fqn, recorder=self.use_recorder)
+        self.expectations = expected_graph(sc, plant=self.fqn, recorder=self.use_recorder, viz=self.viz_every > 0)
         self._state_listeners = [len(next(e.subscribers for e in self.expectations if e.topic == rc.state_topic(i)))
                                  for i in range(1, N + 1)]
         self.graph_t0 = time.monotonic()
@@ -242,10 +262,20 @@ class PlantNode(Node):
         self.graph_timeout: float = self._param(
             "expected_graph_timeout", "double", 60.0,
             "s; lockstep: FATAL when an expected publisher/subscriber is not visible this long", lo=1e-3, hi=1e6)
+        self.viz_rate: float = self._param(
+            "viz_rate", "double", 2.0,
+            "Hz of sim time of /usv<i>/path and /usvf/markers (0 = off): every round(1/(viz_rate*dt_ctrl)) "
+            "control steps", lo=0.0, hi=100.0)
+        self.path_length: int = self._param(
+            "path_length", "integer", viz.PATH_LENGTH, "poses kept in each /usv<i>/path (the latest)",
+            lo=1, hi=1_000_000)
         # a range check by descriptor happens only for overrides: check the defaults' types too
         for name, val in (("step_timeout", self.step_timeout), ("expected_graph_timeout", self.graph_timeout)):
             if not (math.isfinite(val) and val > 0):
                 raise ParameterError(f"{self.get_fully_qualified_name()}: parameter {name!r} = {val!r}: must be > 0")
+        if not (math.isfinite(self.viz_rate) and 0.0 <= self.viz_rate <= 100.0):
+            raise ParameterError(f"{self.get_fully_qualified_name()}: parameter 'viz_rate' = {self.viz_rate!r}: "
+                                 f"must be in [0, 100] Hz (0 = off)")
 
     # ---- events ------------------------------------------------------------------------------
     def _event(self, level: int, text: str, *, vessel_id: int = 0, k: int | None = None) -> None:
@@ -533,6 +563,17 @@ class PlantNode(Node):
                 tw = od.twist.twist
                 tw.linear.x, tw.linear.y, tw.angular.z = u, v, r
                 self.pub_odom[i].publish(od)
+        if self.viz_every and k % self.viz_every == 0:
+            self._publish_viz(sec, nsec, xs, (ref.x, ref.y, ref.x_dot, ref.y_dot), ref.slot_x, ref.slot_y)
+
+    def _publish_viz(self, sec: int, nsec: int, xs: Sequence[Sequence[float]], p0: Sequence[float],
+                     slot_x: Sequence[float], slot_y: Sequence[float]) -> None:
+        """Every /usv<i>/path (pose appended; published as assembled CDR bytes), then /usvf/markers."""
+        for i, path in enumerate(self.paths):
+            s = xs[i]
+            path.append(sec, nsec, s[0], s[1], s[2])
+            self.pub_path[i].publish(path.serialized())
+        self.pub_markers.publish(self.markers.update(sec, nsec, xs, p0, list(zip(slot_x, slot_y))))
 
     def wait_acked(self, timeout_s: float = 5.0) -> bool:
         """Block until every reliable publisher's samples are acknowledged (before exiting)."""
@@ -540,7 +581,8 @@ class PlantNode(Node):
         deadline = time.monotonic() + timeout_s
         ok = True
         for pub in (self.pub_clock, self.pub_ref, self.pub_obst, self.pub_scen, self.pub_event,
-                    *self.pub_state, *self.pub_contacts, *self.pub_odom):
+                    *self.pub_state, *self.pub_contacts, *self.pub_odom, *self.pub_path,
+                    *([self.pub_markers] if self.pub_markers is not None else [])):
             left = max(0.0, deadline - time.monotonic())
             ok = pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and ok
         return ok
