@@ -7,6 +7,7 @@ serialization); a short lockstep ``usvf run`` checks that every bag holds /usv<i
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
@@ -19,10 +20,13 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from usv_guidance import ros_common as rc
 from usv_sim import fleet, viz
+from usv_sim.bag import expected_topics
 from usv_sim.plant_node import RECORDER_NODE, expected_graph, viz_period
 from usv_sim.scenario import load_scenario
 
 VENV_BIN = Path(sys.executable).parent
+ROOT = Path(__file__).resolve().parents[3]
+LAYOUT = ROOT / "foxglove" / "usv-formation.json"
 
 
 def _yaw(q) -> float:
@@ -274,3 +278,37 @@ def test_lockstep_run_records_paths_and_markers_at_2_hz(tmp_path, ros_env):
         assert (pose.position.x, pose.position.y) == final[i][:2]
         assert (pose.orientation.z, pose.orientation.w) == viz.yaw_quaternion(final[i][2])[2:]
 
+
+# ---- the Foxglove layout -------------------------------------------------------------------------
+def test_foxglove_layout_is_valid_and_names_the_topics():
+    layout = json.loads(LAYOUT.read_text(encoding="utf-8"))
+    cfg = layout["configById"]
+
+    def leaves(node) -> list[str]:
+        if isinstance(node, str):
+            return [node]
+        return leaves(node["first"]) + leaves(node["second"])
+
+    assert sorted(leaves(layout["layout"])) == sorted(cfg)  # every panel placed, none dangling
+    for key in ("globalVariables", "userNodes", "playbackConfig"):
+        assert key in layout
+    three = [v for k, v in cfg.items() if k.startswith("3D!")]
+    assert len(three) == 1
+    three = three[0]
+    assert three["followTf"] == "map"
+    cam = three["cameraState"]
+    assert cam["perspective"] is False and abs(cam["phi"]) < 1.0  # top-down
+    for key in ("distance", "target", "targetOffset", "targetOrientation", "thetaOffset", "fovy", "near", "far"):
+        assert key in cam
+    topics = three["topics"]
+    want = [rc.MARKERS] + [t for i in range(1, 6) for t in (rc.path_topic(i), rc.odom_topic(i))]
+    for t in want:
+        assert topics[t]["visible"] is True, t
+    plots = [v for k, v in cfg.items() if k.startswith("Plot!")]
+    assert plots and any(p["value"] == "/usv1/guidance_cmd.u_d" for pl in plots for p in pl["paths"])
+    raw = [v for k, v in cfg.items() if k.startswith("RawMessages!")]
+    assert [r["topicPath"] for r in raw] == [rc.EVENTS]
+    # every topic the layout names is one the system records
+    recorded = {t for t, _ in expected_topics(load_scenario("default"))}
+    named = set(topics) | {p["value"].split(".")[0] for pl in plots for p in pl["paths"]} | {r["topicPath"] for r in raw}
+    assert named <= recorded, named - recorded
