@@ -231,6 +231,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),
                     help="parallel simulations (default: 2)")
     sp.set_defaults(fn=cmd_ablation)
+    # bag tools (replay, analyze, export, compare) register their own subcommands
+    from . import cli_bags
+    cli_bags.register(sub)
     return p
 
 
