@@ -26,7 +26,7 @@ from rclpy.serialization import deserialize_message  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from system_runs import Probe, children, usvf  # noqa: E402
 from usv_formation_msgs.msg import (ControllerDiagnostics, GuidanceCommand, NeighborBroadcast,  # noqa: E402
-                                    QuantizedInput, VesselState)
+                                    QuantizedInput, RunEvent, VesselState)
 from usv_guidance import ros_common as rc  # noqa: E402
 from usv_guidance.node_runtime import set_stamp  # noqa: E402
 
@@ -91,13 +91,13 @@ def test_lockstep_bad_broadcast_ends_the_run_naming_sender_and_step(case, isolat
         m.header.frame_id = "map"
         set_stamp(m.header, k, dt_ns)
         pub.publish(m)
-        pub.wait_for_all_acked(Duration(seconds=10))
+        acked = pub.wait_for_all_acked(Duration(seconds=10))  # by guidance 2 and the recorder
         stdout, stderr = proc.communicate(timeout=120)
     finally:
         if probe is not None:
             probe.close()
         _stop(proc)
-    assert k < sc.sim.K
+    assert k < sc.sim.K and acked
     assert proc.returncode == 3, stdout + stderr
     assert "FATAL from /usv2/guidance_node" in stderr, stderr
     assert f"bad data from sender {sender} on /usv4/broadcast at step {k}" in stderr, stderr
@@ -110,14 +110,22 @@ def test_lockstep_bad_broadcast_ends_the_run_naming_sender_and_step(case, isolat
         with pytest.raises(ProcessLookupError):
             os.kill(c["pid"], 0)
 
-    # the bag is closed (metadata.yaml written) and every message in it is readable
+    # the bag is closed (metadata.yaml written) and every message in it is readable; it holds the
+    # bad broadcast and the FATAL event
     assert (out / "bag" / "metadata.yaml").exists()
     reader = bag.BagReader(out / "bag")
     n = sum(1 for _ in reader.messages())
     assert n > 0 and reader.lost == ()
     assert f"message_count: {n}" in (out / "bag" / "metadata.yaml").read_text()
-    run = bag.decode_run(out / "bag")
-    assert not run.done and 0 < run.k_last < sc.sim.K
+    bcs = [reader.decode(t, d) for _, t, _, d in reader.messages([rc.broadcast_topic(4)])]
+    assert any(b.vessel_id == sender and b.k == k and (math.isnan(b.x) if case == "nan_x" else b.x == 10.0)
+               for b in bcs)
+    events = [reader.decode(t, d) for _, t, _, d in reader.messages([rc.EVENTS])]
+    assert [(e.node, e.k) for e in events if e.level == RunEvent.FATAL] == [("/usv2/guidance_node", k)]
+    run = bag.decode_run(out / "bag")  # state 0 of every vessel is in (else it raises)
+    # steps complete for every vessel: as many as had arrived (a recorder that matched a
+    # vessel host late gets its history only after the FATAL had ended the run)
+    assert not run.done and 0 <= run.k_last < sc.sim.K
 
 
 # ---- realtime: dropped, counted, logged once -------------------------------------------------------
