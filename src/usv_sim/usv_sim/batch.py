@@ -6,6 +6,7 @@ laws), so that a lockstep distributed run reproduces it bit for bit.
 
 from __future__ import annotations
 
+import gc
 import logging
 from dataclasses import dataclass, field
 from operator import attrgetter
@@ -47,7 +48,7 @@ class FleetLaws:
         gp = [fleet.guidance_params(sc, i) for i in range(sc.N)]
         self.guidance = [GuidanceLaw(p) for p in gp]
         self.control = [QuantizedController(fleet.controller_params(sc, i)) for i in range(sc.N)]
-        self.ell = [fleet.hand_distance(sc, i) for i in range(sc.N)]
+        self.ell = [p.ell for p in gp]  # what each guidance node broadcasts with (G2)
         self.neighbor_ids = [tuple(n.vessel_id for n in p.neighbors) for p in gp]
 
 
@@ -66,6 +67,22 @@ def simulate(sc: Scenario, *, steps: int | None = None, progress: ProgressFn | N
     nh = sc.guidance.neighbor_hand
     dt = sc.sim.dt_ctrl
 
+    gc_was_enabled = gc.isenabled()
+    gc.disable()  # the loop makes no reference cycles: collections would only rescan the growing logs
+    try:
+        rows = _loop(K, plant, laws, obstacles, rng, nh, progress)
+    finally:
+        if gc_was_enabled:
+            gc.enable()
+    x_rows, v_rows, g_rows, c_rows, ci_rows = rows
+    states = np.array(x_rows, dtype=float).reshape(K + 1, N, 6)
+    pdot = np.array(v_rows, dtype=float).reshape(K + 1, N, 2)
+    return _assemble(K=K, N=N, dt=dt, states=states, pdot=pdot, g_rows=g_rows, c_rows=c_rows,
+                     ci_rows=ci_rows, F=true_dynamics(states[:K], plant.hulls), ref=ref, offsets=offsets)
+
+
+def _loop(K: int, plant, laws: FleetLaws, obstacles, rng, nh, progress):
+    """Spec §8 steps 1-12 for k = 0..K-1 (and the measurement of state K): the logged rows."""
     x_rows: list[tuple] = []
     v_rows: list[list] = []
     g_rows: list[tuple] = []
@@ -75,7 +92,6 @@ def simulate(sc: Scenario, *, steps: int | None = None, progress: ProgressFn | N
     c_get = attrgetter(*_C_FIELDS)
     ci_get = attrgetter(*_C_INT_FIELDS)
     every = max(1, K // 100)
-
     for k in range(K + 1):
         xs = plant.states
         vg = plant.ground_velocities()
@@ -91,11 +107,7 @@ def simulate(sc: Scenario, *, steps: int | None = None, progress: ProgressFn | N
         plant.advance([c.Q_u for c in couts], [c.Q_r for c in couts])
         if progress is not None and (k + 1) % every == 0:
             progress(k + 1, K)
-
-    states = np.array(x_rows, dtype=float).reshape(K + 1, N, 6)
-    pdot = np.array(v_rows, dtype=float).reshape(K + 1, N, 2)
-    return _assemble(K=K, N=N, dt=dt, states=states, pdot=pdot, g_rows=g_rows, c_rows=c_rows,
-                     ci_rows=ci_rows, F=true_dynamics(states[:K], plant.hulls), ref=ref, offsets=offsets)
+    return x_rows, v_rows, g_rows, c_rows, ci_rows
 
 
 def true_dynamics(states: np.ndarray, hulls) -> np.ndarray:
@@ -125,9 +137,10 @@ def step_fleet(k: int, xs: list, vg: list, laws: FleetLaws, obstacles: list[tupl
         x, y, psi, u, v, r = xs[i]
         nb = {j: bcs[j] for j in laws.neighbor_ids[i]}
         others = positions[:i] + positions[i + 1:]
-        g = laws.guidance[i].step(k=k, x=x, y=y, psi=psi, v=v, neighbors=nb,
-                                  others=fleet.in_range(x, y, others, rng),
-                                  obstacles=fleet.in_range(x, y, obstacles, rng))
+        obst = obstacles
+        if rng is not None:
+            others, obst = fleet.in_range(x, y, others, rng), fleet.in_range(x, y, obstacles, rng)
+        g = laws.guidance[i].step(k=k, x=x, y=y, psi=psi, v=v, neighbors=nb, others=others, obstacles=obst)
         c = laws.control[i].step(k=k, u=u, v=v, r=r, u_dc=g.u_dc, u_dc_dot=g.u_dc_dot,
                                  r_dc=g.r_dc, r_dc_dot=g.r_dc_dot)
         gouts.append(g)
@@ -136,10 +149,18 @@ def step_fleet(k: int, xs: list, vg: list, laws: FleetLaws, obstacles: list[tupl
 
 
 def reference_series(t: np.ndarray, ref, offsets) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """p_0(t_k), p_0dot(t_k) and the original offsets p_id(t_k) (G1) at the given times."""
-    p0 = np.array([ref.at(float(tk))[:2] for tk in t]).reshape(len(t), 2)
-    p0dot = np.array([ref.at(float(tk))[2:] for tk in t]).reshape(len(t), 2)
-    pd = np.array([[off.at(float(tk))[:2] for off in offsets] for tk in t]).reshape(len(t), len(offsets), 2)
+    """p_0(t_k), p_0dot(t_k) and the original offsets p_id(t_k) (G1) at the given times (for metrics).
+
+    Vectorised form of ReferencePath.at / FormationOffset.at (numpy's cos may differ from math.cos
+    in the last bit; these series feed metrics and figures only, never the laws)."""
+    t = np.asarray(t, dtype=float)
+    p0 = np.stack([ref.x0 + ref.vx * t, ref.y0 + ref.vy * t], axis=-1)
+    p0dot = np.broadcast_to(np.array([float(ref.vx), float(ref.vy)]), (len(t), 2)).copy()
+    pd = np.empty((len(t), len(offsets), 2))
+    for i, off in enumerate(offsets):
+        c = np.cos((t + off.phase) / off.div)
+        pd[:, i, 0] = off.bx + off.ax * c
+        pd[:, i, 1] = off.by + off.ay * c
     return p0, p0dot, pd
 
 
