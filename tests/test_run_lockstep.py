@@ -176,6 +176,15 @@ def test_usvf_run_process_isolation_matches_sim(short, tmp_path, ros_env, ros_do
     for key in ("formation_rms_ss", "min_pair_distance", "min_obstacle_distance", "pass"):
         assert m[key] == simm[key], key
     assert set(simm) <= set(m)
+    # usvf analyze of the lockstep bag gives every metric of usvf sim (one metrics implementation)
+    an = tmp_path / "analysis"
+    r = subprocess.run([str(VENV_BIN / "usvf"), "analyze", str(out), "--out", str(an), "--no-figures"],
+                       env=ros_env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    am = json.loads((an / "metrics.json").read_text())
+    for key in set(simm) - {"wall_time_s", "real_time_factor"}:
+        assert am[key] == simm[key], key
+    assert (an / "report.html").exists()
     summary = json.loads((out / "run.json").read_text())
     assert summary["exit_code"] == 0 and summary["messages_per_step"] > 0
 
