@@ -22,7 +22,6 @@ import rclpy
 from builtin_interfaces.msg import Time
 from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
-from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -257,15 +256,7 @@ class VesselNode(Node):
 
     def wait_acked(self, timeout_s: float = ACK_TIMEOUT_S) -> bool:
         """Block until every publisher's samples are acknowledged (before the process exits)."""
-        deadline = time.monotonic() + timeout_s
-        ok = True
-        for pub in list(self.publishers):
-            left = max(0.0, deadline - time.monotonic())
-            try:
-                ok = pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and ok
-            except Exception:  # noqa: BLE001 - a destroyed publisher: nothing to wait for
-                pass
-        return ok
+        return rc.wait_all_acked(self.publishers, timeout_s)
 
 
 # ---- executors and spinning ------------------------------------------------------------------

@@ -8,8 +8,10 @@ See docs/PROTOCOL.md for the protocol these names and profiles implement.
 from __future__ import annotations
 
 import math
+import time
 from typing import Any, Iterable, Mapping
 
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
@@ -176,3 +178,18 @@ def parameters_to_dataclass(node: Node, cls: type, values: Mapping[str, Any]) ->
 def all_finite(values: Iterable[float]) -> bool:
     """True when every value is a finite float (bad data on the wire is never propagated)."""
     return all(math.isfinite(v) for v in values)
+
+
+def wait_all_acked(publishers: Iterable[Any], timeout_s: float = 5.0) -> bool:
+    """Block until every reliable publisher's samples are acknowledged (before a process exits).
+
+    One deadline for all of them; a destroyed publisher has nothing to wait for."""
+    deadline = time.monotonic() + timeout_s
+    ok = True
+    for pub in list(publishers):
+        left = max(0.0, deadline - time.monotonic())
+        try:
+            ok = pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and ok
+        except Exception:  # noqa: BLE001 - a destroyed publisher
+            pass
+    return ok

@@ -133,17 +133,7 @@ def make_executor(kind: str, context: Context) -> Any:
 
 def wait_all_acked(nodes: Sequence[Node], timeout_s: float = 5.0) -> bool:
     """Block until every publisher of ``nodes`` had its samples acknowledged (before exiting)."""
-    from rclpy.duration import Duration
-    deadline = time.monotonic() + timeout_s
-    ok = True
-    for n in nodes:
-        for pub in list(n.publishers):
-            left = max(0.0, deadline - time.monotonic())
-            try:
-                ok = pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and ok
-            except Exception:  # noqa: BLE001 - a destroyed publisher: nothing to wait for
-                pass
-    return ok
+    return rc.wait_all_acked([pub for n in nodes for pub in n.publishers], timeout_s)
 
 
 def spin_host(executor: Any, nodes: Sequence[Node], *, context: Context, poll_s: float = 0.1,

@@ -577,15 +577,9 @@ class PlantNode(Node):
 
     def wait_acked(self, timeout_s: float = 5.0) -> bool:
         """Block until every reliable publisher's samples are acknowledged (before exiting)."""
-        from rclpy.duration import Duration
-        deadline = time.monotonic() + timeout_s
-        ok = True
-        for pub in (self.pub_clock, self.pub_ref, self.pub_obst, self.pub_scen, self.pub_event,
-                    *self.pub_state, *self.pub_contacts, *self.pub_odom, *self.pub_path,
-                    *([self.pub_markers] if self.pub_markers is not None else [])):
-            left = max(0.0, deadline - time.monotonic())
-            ok = pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and ok
-        return ok
+        return rc.wait_all_acked((self.pub_clock, self.pub_ref, self.pub_obst, self.pub_scen, self.pub_event,
+                                  *self.pub_state, *self.pub_contacts, *self.pub_odom, *self.pub_path,
+                                  *([self.pub_markers] if self.pub_markers is not None else [])), timeout_s)
 
 
 def spin_until_exit(executor: Any, nodes: Sequence[Any], *, context: Any = None, poll_s: float = 0.1,
