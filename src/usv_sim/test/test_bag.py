@@ -557,3 +557,35 @@ def test_expected_topics_match_ros_common() -> None:
         assert topics[rc.diagnostics_topic(i)] == bag.DIAG_TYPE
     for type_name in set(topics.values()):
         assert bag.msg_definition(type_name)  # every type's schema is installed
+
+
+def test_realtime_style_bag_skipped_and_repeated_steps(tmp_path):
+    """Realtime nodes step on their own timers: a skipped step repeats the previous message, a
+    repeated step keeps the first message computed from that state; the record still has K steps."""
+    from usv_sim.bag import BagWriter, decode_run, qos_dict
+    from usv_sim.batch import simulate
+    from usv_sim.recmsgs import messages_from_record
+    from usv_sim.scenario import load_scenario
+
+    sc = load_scenario("default", ["sim.T=0.2", "metrics.ss_window=0.2"])
+    rec = simulate(sc)
+    K = rec.K
+    skip = {("/usv2/guidance_cmd", 7), ("/usv2/quantized_input", 7), ("/usv2/controller_diag", 7)}
+    path = tmp_path / "bag"
+    with BagWriter(path) as w:
+        for topic, type_name, t, raw in messages_from_record(rec, sc):
+            w.add_topic(topic, type_name, [qos_dict(depth=1000, durability="volatile")])
+            k = round(t / (sc.sim.dt_ctrl * 1e9))
+            if (topic, k) in skip:
+                continue
+            w.write(topic, raw, t)
+            if topic == "/usv3/quantized_input" and k == 4:  # a second, later message for step 4
+                w.write(topic, raw, t + 1)
+    run = decode_run(path)
+    assert run.k_last == K and not run.truncated
+    r = run.record
+    # vessel 2's step 7 repeats step 6 (what its receivers held), the others are exact
+    assert r.n_u[7, 1] == rec.n_u[6, 1] and r.u_d[7, 1] == rec.u_d[6, 1]
+    mask = np.ones(K, bool)
+    mask[7] = False
+    assert np.array_equal(r.n_u[mask], rec.n_u[mask]) and np.array_equal(r.X, rec.X)

@@ -749,6 +749,22 @@ class BagReader:
                 out.setdefault(c.topic, s.name if s is not None else "")
         return out
 
+    def channel_metadata(self, topic: str) -> dict[str, str]:
+        """The MCAP channel metadata of a topic (``offered_qos_profiles``, ``topic_type_hash``), {} if absent."""
+        for f in self._files:
+            for c in f.channels.values():
+                if c.topic == topic:
+                    return dict(c.metadata)
+        return {}
+
+    def channel_encoding(self, topic: str) -> str:
+        """The message encoding of a topic's channel (``cdr`` for ROS 2), "" if absent."""
+        for f in self._files:
+            for c in f.channels.values():
+                if c.topic == topic:
+                    return c.message_encoding
+        return ""
+
     def schema(self, type_name: str) -> Schema | None:
         """The MCAP schema record of a type (its ros2msg text)."""
         for f in self._files:
@@ -914,6 +930,12 @@ def _prefix(ks: Mapping[int, Any]) -> int:
     return n
 
 
+def realtime_bag(reader: BagReader) -> bool:
+    """A realtime run's bag: its data topics were offered VOLATILE (lockstep: TRANSIENT_LOCAL)."""
+    qos = reader.channel_metadata("/usv1/state").get("offered_qos_profiles", "")
+    return "durability: volatile" in qos
+
+
 def decode_run(bag: Path, scenario: Scenario | None = None) -> DecodedRun:
     """Decode state/command/diagnostics/input of every vessel into a RunRecord (indexed by the message's k)."""
     reader = BagReader(bag)
@@ -947,7 +969,12 @@ def decode_run(bag: Path, scenario: Scenario | None = None) -> DecodedRun:
     k_state = min(_prefix(d) for d in rows["state"]) - 1
     if k_state < 0:
         raise ValueError(f"{bag}: no complete state k = 0 for every vessel")
-    K = min(k_state, min(_prefix(d) for kind in _KINDS[1:] for d in rows[kind]))
+    if realtime_bag(reader):
+        # realtime: a node steps on its own timer with the latest state, so a step may be skipped
+        # (_table repeats the previous message, as its receivers did) or seen twice (first kept)
+        K = min(k_state, min((max(d) + 1) if d else 0 for kind in _KINDS[1:] for d in rows[kind]))
+    else:  # lockstep: one message per step; a gap means the bag is incomplete from there on
+        K = min(k_state, min(_prefix(d) for kind in _KINDS[1:] for d in rows[kind]))
     k_target = done_k if done_k is not None else sc.sim.K
     by_type = {kind: next((lay for lay in layouts.values() if lay.type_name == _KIND_TYPE[kind]), None)
                for kind in _KINDS}
@@ -975,8 +1002,18 @@ def read_run_record(bag: Path, scenario: Scenario | None = None) -> tuple[RunRec
 
 
 def _table(rows: Mapping[int, tuple], n: int) -> np.ndarray:
-    """Rows k = 0..n-1 as a float array (ints, bools and floats are exact in float64 here)."""
-    return np.array([rows[k] for k in range(n)], dtype=np.float64).reshape(n, -1)
+    """Rows k = 0..n-1 as a float array (ints, bools and floats are exact in float64 here).
+
+    A step without a message (a realtime node that skipped it) repeats the previous step's row, as
+    the receivers hold the latest value; steps before the first message take the first one."""
+    if n == 0:
+        return np.zeros((0, 0))
+    first = rows[min(rows)]
+    out, last = [], first
+    for k in range(n):
+        last = rows.get(k, last)
+        out.append(last)
+    return np.array(out, dtype=np.float64).reshape(n, -1)
 
 
 def _assemble(rows: Mapping[str, list[dict[int, tuple]]], lay: Mapping[str, FlatLayout | None],
@@ -1004,7 +1041,12 @@ def _assemble(rows: Mapping[str, list[dict[int, tuple]]], lay: Mapping[str, Flat
                        ("Fhat_r", "f_hat_r")):
             getattr(rec, f)[:, i] = D[:, c[col]]
         c = lay["quantized_input"].columns  # type: ignore[union-attr]
-        Q = [rows["quantized_input"][i][k] for k in range(K)]
+        inp = rows["quantized_input"][i]
+        first = inp[min(inp)]
+        Q, last = [], first
+        for k in range(K):  # forward-filled as in _table, exact integers and steps kept
+            last = inp.get(k, last)
+            Q.append(last)
         n_u = np.array([q[c["n_u"]] for q in Q], dtype=np.int64)
         n_r = np.array([q[c["n_r"]] for q in Q], dtype=np.int64)
         rec.n_u[:, i], rec.n_r[:, i] = n_u, n_r

@@ -227,26 +227,14 @@ def bag_topics(reader: BagReader) -> dict[str, BagTopic]:
             if isinstance(entry.get("message_count"), int):
                 counts[str(tm["name"])] = entry["message_count"]
     out: dict[str, BagTopic] = {}
-    # BagReader keeps its files' channel records privately; the channel metadata holds the QoS
-    for f in getattr(reader, "_files", []):
-        for ch in f.channels.values():
-            if ch.topic in out:
-                continue
-            schema = f.schemas.get(ch.schema_id)
-            type_name = schema.name if schema is not None else ""
-            tm = meta_topics.get(ch.topic, {})
-            profiles = parse_qos_profiles(ch.metadata.get("offered_qos_profiles"))
-            if not profiles:
-                profiles = parse_qos_profiles(tm.get("offered_qos_profiles"))
-            out[ch.topic] = BagTopic(name=ch.topic, type=type_name or str(tm.get("type", "")),
-                                     encoding=ch.message_encoding, profiles=tuple(profiles),
-                                     message_count=counts.get(ch.topic))
-    for name, type_name in reader.topics().items():  # any channel the loop above did not see
-        if name not in out:
-            tm = meta_topics.get(name, {})
-            out[name] = BagTopic(name=name, type=type_name, encoding=str(tm.get("serialization_format", "cdr")),
-                                 profiles=tuple(parse_qos_profiles(tm.get("offered_qos_profiles"))),
-                                 message_count=counts.get(name))
+    for name, type_name in reader.topics().items():
+        tm = meta_topics.get(name, {})
+        meta = reader.channel_metadata(name)
+        profiles = parse_qos_profiles(meta.get("offered_qos_profiles")) or \
+            parse_qos_profiles(tm.get("offered_qos_profiles"))
+        out[name] = BagTopic(name=name, type=type_name or str(tm.get("type", "")),
+                             encoding=reader.channel_encoding(name) or str(tm.get("serialization_format", "cdr")),
+                             profiles=tuple(profiles), message_count=counts.get(name))
     return out
 
 
