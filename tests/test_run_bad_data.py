@@ -17,6 +17,7 @@ import signal
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -187,6 +188,10 @@ def test_realtime_run_drops_bad_data_counts_and_logs_it_once(tmp_path, ros_env, 
     assert proc.returncode == 0, stdout + stderr
     summary = json.loads((out / "run.json").read_text())
     assert summary["exit_code"] == 0 and summary["steps_done"] == sc.sim.K
+    # the realtime bag decodes to a record of all K steps (skipped steps filled, not truncated)
+    run = bag.decode_run(out / "bag")
+    assert run.k_last == sc.sim.K and not run.truncated
+    assert np.isfinite(run.record.X).all() and np.isfinite(run.record.u_d).all()
 
     reader = bag.BagReader(out / "bag")
     dropped: dict[str, int] = {}

@@ -99,9 +99,10 @@ def latched_qos() -> QoSProfile:
 
 
 def event_qos() -> QoSProfile:
-    """Run events and recorder progress: reliable, volatile."""
+    """Run events and recorder progress: reliable, transient-local (a FATAL published before a
+    subscriber matched, e.g. the orchestrator's monitor, still reaches it)."""
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def clock_qos() -> QoSProfile:

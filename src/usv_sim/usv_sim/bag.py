@@ -22,6 +22,7 @@ import heapq
 import io
 import json
 import logging
+import math
 import os
 import re
 import struct
@@ -930,6 +931,14 @@ def _prefix(ks: Mapping[int, Any]) -> int:
     return n
 
 
+def _plausible(row: Sequence[Any], lay: FlatLayout, vessel: int) -> bool:
+    """A row the nodes would have accepted: every number finite, vessel_id that of its topic."""
+    vid = lay.columns.get("vessel_id")
+    if vid is not None and int(row[vid]) != vessel:
+        return False
+    return all(math.isfinite(x) for x in row if isinstance(x, float))
+
+
 def realtime_bag(reader: BagReader) -> bool:
     """A realtime run's bag: its data topics were offered VOLATILE (lockstep: TRANSIENT_LOCAL)."""
     qos = reader.channel_metadata("/usv1/state").get("offered_qos_profiles", "")
@@ -945,6 +954,7 @@ def decode_run(bag: Path, scenario: Scenario | None = None) -> DecodedRun:
     layouts: dict[str, FlatLayout] = {}
     wanted = [f"/usv{i}/{kind}" for i in range(1, N + 1) for kind in _KINDS]
     done_k: int | None = None
+    rejected = 0
     for topic, type_name, _, data in reader.messages([*wanted, EVENTS_TOPIC]):
         if topic == EVENTS_TOPIC:
             ev = reader.decode(type_name, data)
@@ -964,7 +974,11 @@ def decode_run(bag: Path, scenario: Scenario | None = None) -> DecodedRun:
         row = lay.unpack(data)
         if row is None:
             row = lay.flatten(reader.decode(type_name, data))
-        rows[m.group(2)][int(m.group(1)) - 1].setdefault(int(row[lay.columns["k"]]), row)
+        i = int(m.group(1))
+        if not _plausible(row, lay, i):  # bad data on the wire: never propagated, not recorded as the run
+            rejected += 1
+            continue
+        rows[m.group(2)][i - 1].setdefault(int(row[lay.columns["k"]]), row)
 
     k_state = min(_prefix(d) for d in rows["state"]) - 1
     if k_state < 0:
@@ -981,6 +995,8 @@ def decode_run(bag: Path, scenario: Scenario | None = None) -> DecodedRun:
     rec = _assemble(rows, by_type, sc, K)
     run = DecodedRun(record=rec, scenario=sc, k_last=K, k_target=k_target, truncated=K < k_target,
                      lost=reader.lost, done=done_k is not None)
+    if rejected:
+        log.warning("%s: %d message(s) with non-finite fields or a foreign vessel id ignored", bag, rejected)
     if run.truncated or run.lost:
         log.warning("%s: incomplete bag: %d of %d steps complete for every vessel%s%s", bag, K, k_target,
                     "" if run.done else " (no DONE event)", "".join(f"; {x}" for x in run.lost))
