@@ -985,8 +985,9 @@ def decode_run(bag: Path, scenario: Scenario | None = None) -> DecodedRun:
         raise ValueError(f"{bag}: no complete state k = 0 for every vessel")
     if realtime_bag(reader):
         # realtime: a node steps on its own timer with the latest state, so a step may be skipped
-        # (_table repeats the previous message, as its receivers did) or seen twice (first kept)
-        K = min(k_state, min((max(d) + 1) if d else 0 for kind in _KINDS[1:] for d in rows[kind]))
+        # (_table repeats the previous message, as its receivers held it; also at the end, where a
+        # node may stop on DONE first) or seen twice (the first kept). The plant's states set K.
+        K = k_state if all(d for kind in _KINDS[1:] for d in rows[kind]) else 0
     else:  # lockstep: one message per step; a gap means the bag is incomplete from there on
         K = min(k_state, min(_prefix(d) for kind in _KINDS[1:] for d in rows[kind]))
     k_target = done_k if done_k is not None else sc.sim.K
