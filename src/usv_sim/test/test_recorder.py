@@ -153,7 +153,7 @@ def test_recorder_records_a_run_exactly(tmp_path: Path, ros_domain: int) -> None
     # offered as discovered through DDS (history and depth are not propagated by discovery)
     assert offered["reliability"] == "reliable" and offered["durability"] == "transient_local"
     assert tm[rc.SCENARIO]["offered_qos_profiles"][0]["durability"] == "transient_local"
-    assert tm[rc.EVENTS]["offered_qos_profiles"][0]["durability"] == "volatile"
+    assert tm[rc.EVENTS]["offered_qos_profiles"][0]["durability"] == "transient_local"
     assert tm[rc.state_topic(2)]["type_description_hash"] == bag.type_hash(bag.STATE_TYPE)
 
     got_rec, got_sc = bag.read_run_record(tmp_path / "bag")
