@@ -365,7 +365,11 @@ class Orchestrator:
                         break
                     bad = [c for c in ended if c.returncode != 0 or mon.done is None]
                     if bad:
-                        code, failure = EXIT_FAILED, self._describe_exit(bad[0], mon.k)
+                        # exit 3 is a node's FATAL whose event did not reach us (its process may end
+                        # before our monitor matched it): the end of its log names the cause
+                        fatal = [c for c in bad if c.returncode == EXIT_FATAL]
+                        code = EXIT_FATAL if fatal else EXIT_FAILED
+                        failure = self._describe_exit((fatal or bad)[0], mon.k)
                         break
                 if self.progress is not None and now - t_prog > 0.5 and mon.k >= 0:
                     t_prog = now
