@@ -40,11 +40,6 @@ class ControllerNode(VesselNode):
     def __init__(self, **node_kwargs: Any) -> None:
         """Node ``controller_node``; ``node_kwargs`` go to rclpy's Node (namespace, context, cli_args, parameter_overrides, ...)."""
         super().__init__(NODE_NAME, **node_kwargs)
-        try:
-            self._configure()
-        except ParameterError:
-            self.destroy_node()
-            raise
 
     def _configure(self) -> None:
         """Declare and check the parameters, create publishers, subscriptions and timers."""

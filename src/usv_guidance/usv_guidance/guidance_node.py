@@ -46,11 +46,6 @@ class GuidanceNode(VesselNode):
     def __init__(self, **node_kwargs: Any) -> None:
         """Node ``guidance_node``; ``node_kwargs`` go to rclpy's Node (namespace, context, cli_args, parameter_overrides, ...)."""
         super().__init__(NODE_NAME, **node_kwargs)
-        try:
-            self._configure()
-        except ParameterError:
-            self.destroy_node()
-            raise
 
     # ---- set-up ---------------------------------------------------------------------------------
     def _configure(self) -> None:

@@ -114,6 +114,15 @@ class VesselNode(Node):
         self._logged_senders: set[tuple[int, str]] = set()
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._events_pub = None
+        try:
+            self._configure()
+        except ParameterError:
+            self.destroy_node()
+            raise
+
+    def _configure(self) -> None:
+        """Declare and check the parameters, create publishers, subscriptions and timers (subclasses)."""
+        raise NotImplementedError
 
     # ---- parameters -------------------------------------------------------------------------
     def _param_error(self, name: str, text: str) -> ParameterError:
