@@ -76,25 +76,11 @@ class ControllerNode(VesselNode):
     # ---- inputs -------------------------------------------------------------------------------
     def _on_state(self, m: VesselState) -> None:
         """Own state k: validate, keep."""
-        reason = None
-        if m.vessel_id != self.vessel_id:
-            reason = f"vessel_id {m.vessel_id} on the state topic of vessel {self.vessel_id}"
-        else:
-            bad = _state_nonfinite(m)
-            if bad:
-                reason = f"non-finite field(s) {', '.join(bad)}"
-        self._take(STATE, m, self._state_topic, reason)
+        self._take(STATE, m, self._state_topic, self.own_message_problem(m, "state", _state_nonfinite))
 
     def _on_command(self, m: GuidanceCommand) -> None:
         """Own guidance_cmd k (G9), (F1): validate, keep."""
-        reason = None
-        if m.vessel_id != self.vessel_id:
-            reason = f"vessel_id {m.vessel_id} on the guidance_cmd topic of vessel {self.vessel_id}"
-        else:
-            bad = _command_nonfinite(m)
-            if bad:
-                reason = f"non-finite field(s) {', '.join(bad)}"
-        self._take(COMMAND, m, self._cmd_topic, reason)
+        self._take(COMMAND, m, self._cmd_topic, self.own_message_problem(m, "guidance_cmd", _command_nonfinite))
 
     def _take(self, key: str, m: Any, topic: str, reason: str | None) -> None:
         """Keep a validated input (lockstep: by k, step when complete; realtime: the latest)."""

@@ -104,13 +104,7 @@ class GuidanceNode(VesselNode):
     # ---- inputs -------------------------------------------------------------------------------
     def _on_state(self, m: VesselState) -> None:
         """Own state k: validate, publish own broadcast k at once (G2), keep it."""
-        reason = None
-        if m.vessel_id != self.vessel_id:
-            reason = f"vessel_id {m.vessel_id} on the state topic of vessel {self.vessel_id}"
-        else:
-            bad = _state_nonfinite(m)
-            if bad:
-                reason = f"non-finite field(s) {', '.join(bad)}"
+        reason = self.own_message_problem(m, "state", _state_nonfinite)
         if reason is None and self.lockstep:
             reason = self.inbox.reject_reason(STATE, m.k)
         if reason is not None:

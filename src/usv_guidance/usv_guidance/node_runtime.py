@@ -30,7 +30,7 @@ from rclpy.parameter import Parameter
 from usv_formation_msgs.msg import RunEvent
 
 from . import ros_common as rc
-from .lockstep import LockstepInbox, stamp_ns
+from .lockstep import FiniteCheck, LockstepInbox, stamp_ns
 from .paramcodec import parameter_types
 from .ros_common import ParameterError
 
@@ -183,6 +183,14 @@ class VesselNode(Node):
         if self.get_namespace() != rc.ns(vessel_id):
             self.get_logger().warning(f"namespace {self.get_namespace()!r} is not {rc.ns(vessel_id)!r} "
                                       f"(vessel_id {vessel_id}); topics are absolute, the node name is not")
+
+    def own_message_problem(self, m: Any, topic_name: str, check: FiniteCheck) -> str | None:
+        """Why a message on one of this vessel's own topics is bad data (foreign vessel_id, a
+        non-finite field), None when it is fine."""
+        if m.vessel_id != self.vessel_id:
+            return f"vessel_id {m.vessel_id} on the {topic_name} topic of vessel {self.vessel_id}"
+        bad = check(m)
+        return f"non-finite field(s) {', '.join(bad)}" if bad else None
 
     def _valid_sender(self, vessel_id: int) -> bool:
         """A vessel id of the fleet (1..num_vessels; any id >= 1 when num_vessels is not given)."""
