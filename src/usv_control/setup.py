@@ -12,11 +12,11 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
     ],
     install_requires=["setuptools", "numpy"],
+    extras_require={"test": ["hypothesis", "pytest"]},
     zip_safe=True,
     maintainer="usv-formation developers",
     maintainer_email="dev@usv-formation.invalid",
     description="Adaptive RBF-NN sliding-mode controller with uniform quantizer",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={"console_scripts": ["controller_node = usv_control.controller_node:main"]},
 )

@@ -7,12 +7,18 @@
   <maintainer email="dev@usv-formation.invalid">usv-formation developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>usv_formation_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
-    <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>usv_core</exec_depend>
+  <exec_depend>usv_formation_msgs</exec_depend>
+  <exec_depend>usv_runtime</exec_depend>
 
+  <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

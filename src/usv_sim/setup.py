@@ -1,4 +1,6 @@
 """ament_python package usv_sim."""
+from glob import glob
+
 from setuptools import find_packages, setup
 
 PACKAGE = "usv_sim"
@@ -7,22 +9,19 @@ setup(
     name=PACKAGE,
     version="0.1.0",
     packages=find_packages(exclude=["test"]),
-    package_data={PACKAGE: ["scenarios/*.yaml"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/scenarios", ["usv_sim/scenarios/default.yaml", "usv_sim/scenarios/paper.yaml"]),
+        (f"share/{PACKAGE}/launch", sorted(glob("launch/*.launch.py"))),
     ],
-    install_requires=["setuptools", "numpy", "pyyaml", "matplotlib"],
+    install_requires=["setuptools", "numpy", "PyYAML"],
+    extras_require={"test": ["hypothesis", "mcap", "mcap-ros2-support", "pytest"]},
     zip_safe=False,
     maintainer="usv-formation developers",
     maintainer_email="dev@usv-formation.invalid",
-    description="Plant simulator, scenarios, batch simulator, metrics and the usvf CLI",
+    description="Vessel model and RK4, batch simulator, plant node and display builders",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={"console_scripts": [
-        "usvf = usv_sim.cli:main",
         "plant_node = usv_sim.plant_node:main",
-        "usvf_host = usv_sim.hosts:main",
     ]},
 )

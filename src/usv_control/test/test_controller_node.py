@@ -7,10 +7,11 @@ and filtered guidance commands of a short ``usv_sim.batch.simulate`` run of the 
 
 from __future__ import annotations
 
+import json
 import math
 import struct
 import subprocess
-import sys
+import tempfile
 from pathlib import Path
 from typing import Any, Callable
 
@@ -25,19 +26,20 @@ from usv_formation_msgs.msg import (ControllerDiagnostics, GuidanceCommand, Quan
                                     VesselState)
 
 from usv_control.controller_node import ControllerNode  # noqa: E402
-from usv_control.smc import ControlOutput, ControllerParams, QuantizedController  # noqa: E402
-from usv_guidance import ros_common as rc  # noqa: E402
-from usv_guidance.node_runtime import FatalError, make_executor, spin_nodes, to_parameters  # noqa: E402
+from usv_control.smc import ControlOutput, QuantizedController  # noqa: E402
+from usv_runtime import ros_common as rc  # noqa: E402
+from usv_core import protocol as proto  # noqa: E402
+from usv_runtime.node_runtime import FatalError, make_executor, spin_until_exit  # noqa: E402
 
 pytest.importorskip("usv_sim")
 from usv_sim import fleet  # noqa: E402
 from usv_sim.batch import simulate  # noqa: E402
-from usv_sim.params import controller_node_parameters, write_params  # noqa: E402
-from usv_sim.scenario import load_scenario  # noqa: E402
+from usv_tools.params import write_params  # noqa: E402
+from usv_core.scenario import load_scenario  # noqa: E402
+from usv_runtime.install import executable, package_prefix  # noqa: E402
 
-VENV_BIN = Path(sys.executable).parent
 STEPS = 8
-SPIN_TIMEOUT = 10.0
+SPIN_TIMEOUT = 60.0  # generous: a loaded CI machine (only a failing test waits this long)
 
 
 @pytest.fixture(scope="module")
@@ -63,30 +65,32 @@ def bits(x: float) -> bytes:
 
 
 def make_node(ctx: Context, sc: Any, i: int, **params: Any) -> ControllerNode:
-    """Controller node of vessel i (1-based) with the `usvf params` parameters plus num_vessels and overrides."""
-    flat = controller_node_parameters(sc, i - 1)
-    flat["num_vessels"] = sc.N
-    flat.update(params)
-    return ControllerNode(context=ctx, namespace=rc.ns(i), start_parameter_services=False,
-                          parameter_overrides=to_parameters(flat, [ControllerParams]))
+    """Controller node of vessel i (1-based) as `usvf run` builds it: the params file `usvf params`
+    writes (``--params-file``), the namespace, then ``-p name:=value`` for each override."""
+    d = Path(tempfile.mkdtemp(prefix="usvf-params-"))
+    write_params(sc, d)
+    extra = [a for k, v in params.items() for a in ("-p", f"{k}:={v if isinstance(v, str) else json.dumps(v)}")]
+    return ControllerNode(context=ctx, start_parameter_services=False, use_global_arguments=False,
+                          cli_args=["--ros-args", "-r", f"__ns:={proto.ns(i)}", "--params-file",
+                                    str(d / f"usv{i}_controller.yaml"), *extra])
 
 
 class Driver:
     """Publishes own state and guidance command of vessel i; collects inputs, diagnostics, events."""
 
-    def __init__(self, ctx: Context, sc: Any, rec: Any, i: int, mode: str = rc.LOCKSTEP) -> None:
+    def __init__(self, ctx: Context, sc: Any, rec: Any, i: int, mode: str = proto.LOCKSTEP) -> None:
         self.sc, self.rec, self.i = sc, rec, i
         self.node = Node("driver", context=ctx, start_parameter_services=False)
         q = rc.data_qos(mode)
-        self.pub_state = self.node.create_publisher(VesselState, rc.state_topic(i), q)
-        self.pub_cmd = self.node.create_publisher(GuidanceCommand, rc.command_topic(i), q)
+        self.pub_state = self.node.create_publisher(VesselState, proto.state_topic(i), q)
+        self.pub_cmd = self.node.create_publisher(GuidanceCommand, proto.command_topic(i), q)
         self.inputs: list[QuantizedInput] = []
         self.diags: list[ControllerDiagnostics] = []
         self.order: list[str] = []
         self.events: list[RunEvent] = []
-        self.node.create_subscription(QuantizedInput, rc.input_topic(i), self._on_input, q)
-        self.node.create_subscription(ControllerDiagnostics, rc.diagnostics_topic(i), self._on_diag, q)
-        self.events_sub = self.node.create_subscription(RunEvent, rc.EVENTS, self.events.append, rc.event_qos())
+        self.node.create_subscription(QuantizedInput, proto.input_topic(i), self._on_input, q)
+        self.node.create_subscription(ControllerDiagnostics, proto.diagnostics_topic(i), self._on_diag, q)
+        self.events_sub = self.node.create_subscription(RunEvent, proto.EVENTS, self.events.append, rc.event_qos())
 
     def _on_input(self, m: QuantizedInput) -> None:
         self.inputs.append(m)
@@ -115,7 +119,7 @@ class Driver:
 
 def spin_until(ex: Any, nodes: list[Node], pred: Callable[[], bool], timeout: float = SPIN_TIMEOUT) -> None:
     """Spin (with timeouts) until pred() holds; fail after ``timeout`` s."""
-    spin_nodes(ex, nodes, until=pred, timeout_sec=timeout)
+    spin_until_exit(ex, nodes, until=pred, timeout_sec=timeout, raise_failure=True)
     assert pred(), "timed out"
 
 
@@ -136,19 +140,19 @@ def assert_output_equals(m: QuantizedInput, d: ControllerDiagnostics, c: Control
 
 # ---- in-process ROS tests ------------------------------------------------------------------------
 def test_lockstep_bitwise_equals_quantized_controller(ctx, run) -> None:
-    """USV3 of default, k = 0..7: quantized_input then controller_diag k, bitwise the controller's output and the batch's levels."""
+    """USV3 of default, k = 0..7: quantized_input then controller_diag k, bitwise the controller's output and the batch's levels."""  # noqa: E501
     sc, rec = run
     i = 3
     node = make_node(ctx, sc, i)
     drv = Driver(ctx, sc, rec, i)
-    ex = make_executor(ctx)
+    ex = make_executor("events", ctx)
     ex.add_node(node)
     ex.add_node(drv.node)
     try:
         ref = QuantizedController(fleet.controller_params(sc, i - 1))
         for k in range(STEPS):
             drv.pub_cmd.publish(drv.cmd_msg(k)) if k % 2 else drv.pub_state.publish(drv.state_msg(k))
-            spin_nodes(ex, [node], timeout_sec=0.02)
+            spin_until_exit(ex, [node], timeout_sec=0.02, raise_failure=True)
             assert len(drv.inputs) == k  # one of the two inputs is still missing
             drv.pub_state.publish(drv.state_msg(k)) if k % 2 else drv.pub_cmd.publish(drv.cmd_msg(k))
             spin_until(ex, [node], lambda: len(drv.diags) > k)
@@ -167,9 +171,9 @@ def test_realtime_zero_levels_without_state_then_steps(ctx, run) -> None:
     """Realtime: zero levels with valid_state false until state and command are there; a NaN command is dropped."""
     sc, rec = run
     i = 2
-    node = make_node(ctx, sc, i, mode=rc.REALTIME)
-    drv = Driver(ctx, sc, rec, i, mode=rc.REALTIME)
-    ex = make_executor(ctx)
+    node = make_node(ctx, sc, i, mode=proto.REALTIME)
+    drv = Driver(ctx, sc, rec, i, mode=proto.REALTIME)
+    ex = make_executor("events", ctx)
     ex.add_node(node)
     ex.add_node(drv.node)
     try:
@@ -179,7 +183,7 @@ def test_realtime_zero_levels_without_state_then_steps(ctx, run) -> None:
         spin_until(ex, [node], lambda: drv.pub_state.get_subscription_count() >= 1
                    and drv.pub_cmd.get_subscription_count() >= 1)
         drv.pub_state.publish(drv.state_msg(0))
-        spin_nodes(ex, [node], timeout_sec=0.1)
+        spin_until_exit(ex, [node], timeout_sec=0.1, raise_failure=True)
         assert not any(d.valid_state for d in drv.diags)  # still no command
         drv.pub_cmd.publish(drv.cmd_msg(0))
         spin_until(ex, [node], lambda: any(d.valid_state for d in drv.diags))
@@ -208,7 +212,7 @@ def test_lockstep_bad_command_is_fatal(ctx, run) -> None:
     i = 4
     node = make_node(ctx, sc, i)
     drv = Driver(ctx, sc, rec, i)
-    ex = make_executor(ctx)
+    ex = make_executor("events", ctx)
     ex.add_node(node)
     ex.add_node(drv.node)
     try:
@@ -218,7 +222,7 @@ def test_lockstep_bad_command_is_fatal(ctx, run) -> None:
         bad.r_dc = math.nan
         drv.pub_cmd.publish(bad)
         with pytest.raises(FatalError, match="r_dc"):
-            spin_nodes(ex, [node], timeout_sec=SPIN_TIMEOUT)
+            spin_until_exit(ex, [node], timeout_sec=SPIN_TIMEOUT, raise_failure=True)
         assert node.exit_code == 3
         spin_until(ex, [drv.node], lambda: bool(drv.events))
         ev = drv.events[0]
@@ -235,11 +239,11 @@ def test_lockstep_bad_command_is_fatal(ctx, run) -> None:
 def test_executable_refuses_bad_parameters(tmp_path: Path, ros_env: dict[str, str]) -> None:
     """controller_node exits 2 naming the parameter (vessel_id beyond num_vessels, bad mode)."""
     write_params(load_scenario("default"), tmp_path)
-    exe = str(VENV_BIN / "controller_node")
+    exe = str(executable("usv_control", "controller_node"))
     base = [exe, "--ros-args", "-r", "__ns:=/usv2", "--params-file", str(tmp_path / "usv2_controller.yaml")]
     p = subprocess.run(base + ["-p", "num_vessels:=1"], env=ros_env, capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and "'vessel_id'" in p.stderr and "num_vessels = 1" in p.stderr, p.stderr
-    lib_exe = VENV_BIN.parent / "lib" / "usv_control" / "controller_node"  # where `ros2 run` looks
+    lib_exe = package_prefix("usv_control") / "lib" / "usv_control" / "controller_node"  # where `ros2 run` looks
     p = subprocess.run([str(lib_exe), *base[1:], "-p", "step_timeout:=0.0"], env=ros_env, capture_output=True,
                        text=True, timeout=60)
     assert p.returncode == 2 and "'step_timeout'" in p.stderr, p.stderr

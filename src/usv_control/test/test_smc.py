@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import struct
 
@@ -38,7 +37,7 @@ def controller(surge: ChannelParams | None = None, yaw: ChannelParams | None = N
 
 def bits(out: ControlOutput) -> tuple[object, ...]:
     """Every field, floats as their IEEE bits, for bitwise comparison."""
-    return tuple(struct.pack("=d", x) if isinstance(x, float) else x for x in dataclasses.astuple(out))
+    return tuple(struct.pack("=d", x) if isinstance(x, float) else x for x in out)
 
 
 IDLE = {"v": 0.0, "r": 0.0, "r_dc": 0.0, "r_dc_dot": 0.0}
@@ -285,7 +284,7 @@ def _trajectory(c: QuantizedController, n: int, seed: int) -> list[tuple[object,
     """Outputs of n steps on a pseudo-random measurement sequence."""
     rng = np.random.default_rng(seed)
     xs = rng.uniform(-1.0, 2.0, size=(n, 7)).tolist()
-    return [bits(c.step(k=k, u=a, v=b * 0.3, r=cc * 0.5, u_dc=d, u_dc_dot=e, r_dc=f * 0.2, r_dc_dot=g)) for k, (a, b, cc, d, e, f, g) in enumerate(xs)]
+    return [bits(c.step(k=k, u=a, v=b * 0.3, r=cc * 0.5, u_dc=d, u_dc_dot=e, r_dc=f * 0.2, r_dc_dot=g)) for k, (a, b, cc, d, e, f, g) in enumerate(xs)]  # noqa: E501
 
 
 def test_deterministic_bitwise() -> None:
@@ -298,15 +297,15 @@ def test_deterministic_bitwise() -> None:
     assert a.state["W_u"].tobytes() == b.state["W_u"].tobytes()
 
 
-def test_output_is_a_regular_frozen_dataclass() -> None:
+def test_output_is_an_immutable_record() -> None:
     """ControlOutput from step() equals, hashes and compares like one built by its constructor."""
     out = controller().step(k=3, u=0.5, v=0.1, r=0.1, u_dc=1.0, u_dc_dot=0.3, r_dc=0.0, r_dc_dot=0.1)
-    twin = ControlOutput(**{f.name: getattr(out, f.name) for f in dataclasses.fields(ControlOutput)})
+    twin = ControlOutput(**out._asdict())
     assert out == twin and hash(out) == hash(twin) and repr(out) == repr(twin)
-    with pytest.raises(dataclasses.FrozenInstanceError):
+    with pytest.raises(AttributeError):
         out.tau_u = 0.0  # type: ignore[misc]
     assert type(out.n_u) is int and type(out.sat_u) is bool and type(out.tau_u) is float
-    assert dataclasses.replace(out, k=4).k == 4
+    assert out._replace(k=4).k == 4
 
 
 def test_nan_measurement_is_rejected() -> None:

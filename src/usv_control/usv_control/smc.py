@@ -3,7 +3,9 @@
 Paper (20), (21), (26), (29)-(31) as resolved by spec R14-R20 and C5. One
 :class:`QuantizedController` serves one vessel; its surge and yaw channels share the RBF basis
 h(u, v, r). Per step (spec §8, steps 8, 9, 11): e, s, h, F_hat, kappa, a, tau with the current
-I, alpha, W; quantize; then forward-Euler update of W, alpha, I with dt_ctrl.
+I, alpha, W; quantize; then forward-Euler update of W, alpha, I with dt_ctrl. Both channels run
+the same two functions, :func:`channel_input` ((C1), (C2), (C4)) and :func:`channel_update`
+((C5), (C1)), with their own constants; the quantizer (Q1) is :func:`usv_control.quantizer.quantize_sat`.
 
 Speed: scalars are Python floats; the two weight vectors are rows 1, 2 of a (3, L) buffer whose
 row 0 is h, so one product B B^T gives W_u^T h, W_r^T h, |W_u|^2, |W_r|^2 and one product
@@ -14,8 +16,9 @@ from __future__ import annotations
 
 import math
 import struct
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from numbers import Integral, Real
+from typing import NamedTuple
 
 import numpy as np
 
@@ -116,9 +119,12 @@ class ControllerParams:
             raise ValueError(f"ControllerParams.nn: must be an RbfParams, got {type(self.nn).__name__}")
 
 
-@dataclass(frozen=True, kw_only=True, slots=True)
-class ControlOutput:
-    """Eqs. (C1)-(C4), (Q1): everything the controller computed at step k (before its update)."""
+class ControlOutput(NamedTuple):
+    """Eqs. (C1)-(C4), (Q1): everything the controller computed at step k (before its update).
+
+    An immutable named tuple, built by one ``tuple.__new__`` per step (a frozen dataclass with 22
+    fields costs ~1.5 us more per step).
+    """
 
     vessel_id: int
     k: int
@@ -144,21 +150,57 @@ class ControlOutput:
     W_norm_r: float  #: |W_r| used at this step
 
 
-_OUTPUT_FIELDS = tuple(f.name for f in fields(ControlOutput))
-_new_output = object.__new__
-# Slot setters bypass the frozen __setattr__: a frozen dataclass __init__ costs ~8 us for 22
-# fields, these cost ~1.5 us. The instance is indistinguishable from ControlOutput(**kw).
-(
-    _o_vid, _o_k, _o_tau_u, _o_tau_r, _o_n_u, _o_n_r, _o_Q_u, _o_Q_r, _o_sat_u, _o_sat_r,
-    _o_e_u, _o_e_r, _o_s_u, _o_s_r, _o_kap_u, _o_kap_r, _o_al_u, _o_al_r, _o_F_u, _o_F_r,
-    _o_Wn_u, _o_Wn_r,
-) = (ControlOutput.__dict__[name].__set__ for name in _OUTPUT_FIELDS)
+#: Builds a ControlOutput from one tuple without the keyword-parsing __new__ of NamedTuple.
+_new = tuple.__new__
 # B B^T is 3x3: read (h.W_u, h.W_r, W_u.W_u, W_r.W_r) = entries (0,1), (0,2), (1,1), (2,2).
 _GRAM = struct.Struct("=8xdd8xd24xd")
 # M (2x3) is the transpose view of a C-ordered (3, 2) buffer: M's column 0, entries (0,0), (1,0),
 # is that buffer's first 16 bytes. (Pad bytes "x" of pack_into write zeros, so the written
 # entries must be contiguous.)
 _MCOL = struct.Struct("=2d")
+
+#: One channel's per-step constants, the argument ``c`` of :func:`channel_input` / :func:`channel_update`:
+#: (m, l + 1/(2m), b, eta + dbar, rho, dt gamma_alpha, sigma_a, alpha_min, alpha_max, sign == "sat",
+#: dt gamma_W, dt, I_max, o, Phi_b).
+ChannelConstants = tuple[float, float, float, float, float, float, float, float, float, bool, float, float,
+                         float, float, float]
+
+
+def channel_input(
+    x: float, x_dc: float, x_dc_dot: float, I: float, alpha: float, F_hat: float, c: ChannelConstants
+) -> tuple[float, float, float, float]:
+    """Eqs. (C1), (C2), (C4), paper (20)/(21)/(26)/(29), one channel (surge or yaw; the same code for both).
+
+    (C1) e = x − x_dc, s = e + b I;
+    (C2) kappa = (l + 1/(2m)) s + (eta + dbar) sg(s) + F_hat + b e − ẋ_dc, sg = sgn or sat(s/Phi_b);
+    (C4) a = s alpha kappa, tau = −m alpha kappa a/(|a| + rho). Returns (e, s, kappa, tau).
+    """
+    m, l_m, b, eta_d, rho, _, _, _, _, sat, _, _, _, _, phi = c
+    e = x - x_dc
+    s = e + b * I
+    if sat:
+        y = s / phi
+        sg = 1.0 if y > 1.0 else (-1.0 if y < -1.0 else y)
+    else:
+        sg = 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
+    kappa = l_m * s + eta_d * sg + F_hat + b * e - x_dc_dot
+    a = s * alpha * kappa
+    return e, s, kappa, -m * alpha * kappa * (a / (abs(a) + rho))
+
+
+def channel_update(
+    e: float, s: float, kappa: float, I: float, alpha: float, c: ChannelConstants
+) -> tuple[float, float]:
+    """Eqs. (C5), (C1), (C6), one channel: forward-Euler update of alpha_hat (clipped to [alpha_min, alpha_max]) and I.
+
+    alpha' = gamma_alpha (s kappa − sigma_a alpha), I' = e (|I| <= I_max); returns (alpha[k+1], I[k+1]).
+    The weights W (C5) of both channels are updated together in one matrix product by the controller.
+    """
+    _, _, _, _, _, ga, sa, amin, amax, _, _, dt, I_max, _, _ = c
+    alpha = alpha + ga * (s * kappa - sa * alpha)
+    I = I + dt * e
+    return (amin if alpha < amin else (amax if alpha > amax else alpha),
+            -I_max if I < -I_max else (I_max if I > I_max else I))
 
 
 class QuantizedController:
@@ -281,81 +323,35 @@ class QuantizedController:
         np.dot(B, BT, out=G)
         F_u, F_r, Wsq_u, Wsq_r = _GRAM.unpack_from(G)
 
-        # Surge channel.
-        (m, l_m, b, eta_d, rho, ga, sa, amin, amax, sat, cW, dt, I_max, o, phi) = self._cu
-        I = self._I_u
-        alpha_u = alpha = self._alpha_u
-        e_u = e = u - u_dc  # (C1)
-        s_u = s = e + b * I
-        if sat:  # (C2) sg(s)
-            y = s / phi
-            sg = 1.0 if y > 1.0 else (-1.0 if y < -1.0 else y)
-        else:
-            sg = 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
-        kappa_u = kappa = l_m * s + eta_d * sg + F_u + b * e - u_dc_dot  # (C2)
-        a = s * alpha * kappa  # (C4)
-        tau_u = -m * alpha * kappa * (a / (abs(a) + rho))
-        n_u, Q_u, sat_u = quantize_sat(tau_u, o, self._n_max_u)  # (Q1)
-        cs_u = cW * s
-        alpha = alpha + ga * (s * kappa - sa * alpha)  # (C5), projection by clipping
-        self._alpha_u = amin if alpha < amin else (amax if alpha > amax else alpha)
-        I = I + dt * e  # (C1)
-        self._I_u = -I_max if I < -I_max else (I_max if I > I_max else I)
-
-        # Yaw channel.
-        (m, l_m, b, eta_d, rho, ga, sa, amin, amax, sat, cW, dt, I_max, o, phi) = self._cr
-        I = self._I_r
-        alpha_r = alpha = self._alpha_r
-        e_r = e = r - r_dc
-        s_r = s = e + b * I
-        if sat:
-            y = s / phi
-            sg = 1.0 if y > 1.0 else (-1.0 if y < -1.0 else y)
-        else:
-            sg = 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
-        kappa_r = kappa = l_m * s + eta_d * sg + F_r + b * e - r_dc_dot
-        a = s * alpha * kappa
-        tau_r = -m * alpha * kappa * (a / (abs(a) + rho))
-        n_r, Q_r, sat_r = quantize_sat(tau_r, o, self._n_max_r)
-        cs_r = cW * s
-        alpha = alpha + ga * (s * kappa - sa * alpha)
-        self._alpha_r = amin if alpha < amin else (amax if alpha > amax else alpha)
-        I = I + dt * e
-        self._I_r = -I_max if I < -I_max else (I_max if I > I_max else I)
+        # (C1), (C2), (C4), (Q1) per channel with the current I, alpha, W; then (C5), (C1) updates
+        cu = self._cu
+        cr = self._cr
+        I_u = self._I_u
+        I_r = self._I_r
+        alpha_u = self._alpha_u
+        alpha_r = self._alpha_r
+        e_u, s_u, kappa_u, tau_u = channel_input(u, u_dc, u_dc_dot, I_u, alpha_u, F_u, cu)
+        e_r, s_r, kappa_r, tau_r = channel_input(r, r_dc, r_dc_dot, I_r, alpha_r, F_r, cr)
+        n_u, Q_u, sat_u = quantize_sat(tau_u, cu[13], self._n_max_u)
+        n_r, Q_r, sat_r = quantize_sat(tau_r, cr[13], self._n_max_r)
+        self._alpha_u, self._I_u = channel_update(e_u, s_u, kappa_u, I_u, alpha_u, cu)
+        self._alpha_r, self._I_r = channel_update(e_r, s_r, kappa_r, I_r, alpha_r, cr)
+        cs_u = cu[10] * s_u
+        cs_r = cr[10] * s_r
 
         # (C5) W <- (1 - dt gamma_W sigma_W) W + dt gamma_W s h, both channels in one product.
         _MCOL.pack_into(self._Mt, 0, cs_u, cs_r)
         np.dot(M, B, out=W_next)
         self._cur = 1 - cur
 
-        out = _new_output(ControlOutput)
-        _o_vid(out, self._params.vessel_id)
-        _o_k(out, k)
-        _o_tau_u(out, tau_u)
-        _o_tau_r(out, tau_r)
-        _o_n_u(out, n_u)
-        _o_n_r(out, n_r)
-        _o_Q_u(out, Q_u)
-        _o_Q_r(out, Q_r)
-        _o_sat_u(out, sat_u)
-        _o_sat_r(out, sat_r)
-        _o_e_u(out, e_u)
-        _o_e_r(out, e_r)
-        _o_s_u(out, s_u)
-        _o_s_r(out, s_r)
-        _o_kap_u(out, kappa_u)
-        _o_kap_r(out, kappa_r)
-        _o_al_u(out, alpha_u)
-        _o_al_r(out, alpha_r)
-        _o_F_u(out, F_u)
-        _o_F_r(out, F_r)
-        _o_Wn_u(out, math.sqrt(Wsq_u))
-        _o_Wn_r(out, math.sqrt(Wsq_r))
-        return out
+        return _new(ControlOutput, (
+            self._params.vessel_id, k, tau_u, tau_r, n_u, n_r, Q_u, Q_r, sat_u, sat_r, e_u, e_r, s_u, s_r,
+            kappa_u, kappa_r, alpha_u, alpha_r, F_u, F_r, math.sqrt(Wsq_u), math.sqrt(Wsq_r),
+        ))
 
 
-def _channel_constants(p: ChannelParams, dt: float) -> tuple[float | bool, ...]:
-    """Per-step constants of one channel, in the order unpacked by :meth:`QuantizedController.step`."""
+def _channel_constants(p: ChannelParams, dt: float) -> ChannelConstants:
+    """Eqs. (C2), (C5): per-step constants of one channel, in the order of :data:`ChannelConstants`."""
     return (
         p.m,
         p.l + 1.0 / (2.0 * p.m),  # (C2) l + 1/(2m)

@@ -29,3 +29,10 @@ bool vessel_active   # some inter-vessel potential gradient (A2) is non-zero
 bool obstacle_active # some obstacle lies within Ro_hi (A3)
 
 uint32 dropped       # input messages rejected so far (NaN/inf fields, sender outside the fleet)
+
+# Spec §16.2: classes of the communication neighbours' newest usable broadcasts at step k
+# (with ideal links every neighbour is fresh and every age 0).
+uint32 n_fresh       # neighbours with age <= stale_after
+uint32 n_stale       # stale_after < age <= lost_after (kept, dead-reckoned)
+uint32 n_lost        # age > lost_after or never heard (edge dropped)
+float64 max_age      # largest age of a heard neighbour's broadcast [s]; -1 if none was heard

@@ -28,9 +28,9 @@ def child(executor_kind: str, steps: int) -> None:
     from rclpy.experimental import EventsExecutor
     from usv_guidance.guidance import GuidanceParams
     from usv_guidance.guidance_node import GuidanceNode
-    from usv_guidance.node_runtime import to_parameters
-    from usv_sim.params import guidance_node_parameters
-    from usv_sim.scenario import load_scenario
+    from usv_runtime.node_runtime import to_parameters
+    from usv_tools.params import guidance_node_parameters
+    from usv_core.scenario import load_scenario
 
     ctx = Context()
     rclpy.init(context=ctx)
@@ -58,7 +58,8 @@ def drive(executor_kind: str, steps: int) -> dict:
     from rclpy.experimental import EventsExecutor
     from rclpy.node import Node
     from usv_formation_msgs.msg import Contacts, GuidanceCommand, NeighborBroadcast, RunEvent, VesselState
-    from usv_guidance import ros_common as rc
+    from usv_runtime import ros_common as rc
+    from usv_core import protocol as proto
 
     proc = subprocess.Popen([sys.executable, __file__, "child", executor_kind, str(steps)], stdout=subprocess.PIPE,
                             text=True)
@@ -66,17 +67,17 @@ def drive(executor_kind: str, steps: int) -> dict:
     rclpy.init(context=ctx)
     try:
         n = Node("bench_driver", context=ctx)
-        q = rc.data_qos(rc.LOCKSTEP)
-        ps = n.create_publisher(VesselState, rc.state_topic(2), q)
-        pc = n.create_publisher(Contacts, rc.contacts_topic(2), q)
-        pb = {j: n.create_publisher(NeighborBroadcast, rc.broadcast_topic(j), q) for j in (1, 4)}
-        pe = n.create_publisher(RunEvent, rc.EVENTS, rc.event_qos())
+        q = rc.data_qos(proto.LOCKSTEP)
+        ps = n.create_publisher(VesselState, proto.state_topic(2), q)
+        pc = n.create_publisher(Contacts, proto.contacts_topic(2), q)
+        pb = {j: n.create_publisher(NeighborBroadcast, proto.broadcast_topic(j), q) for j in (1, 4)}
+        pe = n.create_publisher(RunEvent, proto.EVENTS, rc.event_qos())
         got: list[int] = []
-        n.create_subscription(GuidanceCommand, rc.command_topic(2), lambda m: got.append(m.k), q)
+        n.create_subscription(GuidanceCommand, proto.command_topic(2), lambda m: got.append(m.k), q)
         ex = EventsExecutor(context=ctx)
         ex.add_node(n)
         t_end = time.monotonic() + 60
-        while (pe.get_subscription_count() < 1 or n.count_publishers(rc.command_topic(2)) < 1) \
+        while (pe.get_subscription_count() < 1 or n.count_publishers(proto.command_topic(2)) < 1) \
                 and time.monotonic() < t_end:
             ex.spin_once(timeout_sec=0.05)
         contacts = Contacts(vessel_id=2, ids=[1, 3, 4, 5], x=[0.0, 20.0, -20.0, 40.0], y=[0.0, 20.0, 0.0, -20.0],

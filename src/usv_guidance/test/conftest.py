@@ -1,10 +1,12 @@
-"""pytest setup for usv_guidance: import the package from the source tree if it is not installed."""
+"""pytest setup for usv_guidance: the source packages import from the tree even when not installed."""
 
 from __future__ import annotations
 
 import sys
 from pathlib import Path
 
-_PKG_ROOT = str(Path(__file__).resolve().parents[1])
-if _PKG_ROOT not in sys.path:
-    sys.path.insert(0, _PKG_ROOT)
+_SRC = Path(__file__).resolve().parents[2]
+for _pkg in sorted(p.name for p in _SRC.iterdir() if (p / "setup.py").is_file()):
+    _p = str(_SRC / _pkg)
+    if _p not in sys.path:
+        sys.path.insert(0, _p)

@@ -13,6 +13,7 @@ from usv_guidance.apf import (
     ApfParams,
     obstacle_gradient,
     obstacle_potential,
+    repulsive_gains,
     repulsive_term,
     vessel_gradient,
     vessel_potential,
@@ -361,7 +362,8 @@ def test_obstacle_coincident_is_skipped() -> None:
 
 def test_repulsive_term() -> None:
     """(A5): z_if = n_i [G^c/(m_u T_c) + G^o/(m_u T_o)]."""
-    zx, zy = repulsive_term(1.0, 2.0, 3.0, 4.0, m_u=2.0, n_i=3.0, apf=DEFAULT)
+    kc, ko = repulsive_gains(m_u=2.0, n_i=3.0, apf=DEFAULT)
+    zx, zy = repulsive_term(1.0, 2.0, 3.0, 4.0, kc, ko)
     assert zx == pytest.approx(3.0 * (1.0 / (2.0 * 0.02) + 3.0 / 2.0))
     assert zy == pytest.approx(3.0 * (2.0 / (2.0 * 0.02) + 4.0 / 2.0))
 

@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from usv_guidance.apf import ApfParams, obstacle_gradient, repulsive_term, vessel_gradient
+from usv_guidance.apf import ApfParams, obstacle_gradient, repulsive_gains, repulsive_term, vessel_gradient
 from usv_guidance.guidance import (
     SWAY_MODES,
     Broadcast,
@@ -24,7 +24,7 @@ from usv_guidance.guidance import (
     broadcast,
     vessel_ell,
 )
-from usv_guidance.reference import FormationOffset, ReferencePath, lead_compensated
+from usv_guidance.reference import FormationOffset, ReferencePath
 
 DT = 0.01
 REF = ReferencePath(x0=0.0, vx=1.0, y0=-2.61, vy=1.12)
@@ -89,6 +89,13 @@ def rot_t(psi: float, a: np.ndarray) -> np.ndarray:
     return np.array([[c, s], [-s, c]]) @ a
 
 
+def lead_shift(pdx: float, pdy: float, vdx: float, vdy: float, v0x: float, v0y: float, ell: float) -> tuple[float, float]:
+    """(G1), C4, written independently: p_id + ell c_hat, c_hat = (p0dot + pdot_id)/max(||.||, 1e-6)."""
+    c = np.array([v0x + vdx, v0y + vdy])
+    shifted = np.array([pdx, pdy]) + ell * c / max(float(np.hypot(*c)), 1e-6)
+    return float(shifted[0]), float(shifted[1])
+
+
 def reference_step(
     p: GuidanceParams, *, k: int, x: float, y: float, psi: float, v: float,
     neighbors: Mapping[int, Broadcast], others: Sequence[tuple[float, float]],
@@ -103,7 +110,7 @@ def reference_step(
         """(G1): (p~_id, pdot_id)."""
         pdx, pdy, vdx, vdy = off.at(t)
         if p.lead_comp:
-            pdx, pdy = lead_compensated(pdx, pdy, vdx, vdy, v0x, v0y, ell)
+            pdx, pdy = lead_shift(pdx, pdy, vdx, vdy, v0x, v0y, ell)
         return np.array([pdx, pdy]), np.array([vdx, vdy])
 
     pi = np.array([x, y])
@@ -123,7 +130,7 @@ def reference_step(
     Go = np.zeros(2)
     for bx, by in obstacles:
         Go += np.array(obstacle_gradient(x, y, bx, by, float(e[0]), float(e[1]), p.apf))
-    zif = np.array(repulsive_term(*Gc, *Go, m_u=p.m_u, n_i=p.n_i, apf=p.apf))
+    zif = np.array(repulsive_term(*Gc, *Go, *repulsive_gains(m_u=p.m_u, n_i=p.n_i, apf=p.apf)))
     z = rot_t(psi, E)
     zbar = z + np.array([p.delta0_i, 0.0])
     wif = rot_t(psi, zif)
@@ -213,7 +220,7 @@ def equilibrium(params: list[GuidanceParams], k: int) -> tuple[list[tuple[float,
     for p in params:
         pdx, pdy, vdx, vdy = p.offset.at(t)
         if p.lead_comp:
-            pdx, pdy = lead_compensated(pdx, pdy, vdx, vdy, v0x, v0y, p.ell)
+            pdx, pdy = lead_shift(pdx, pdy, vdx, vdy, v0x, v0y, p.ell)
         psi.append(math.atan2(v0y + vdy, v0x + vdx))
         pt.append((pdx, pdy))
         vslot.append((v0x + vdx, v0y + vdy))
@@ -502,14 +509,16 @@ def test_missing_or_wrong_neighbour_broadcast() -> None:
     assert isinstance(out, GuidanceOutput)
 
 
-def test_output_is_frozen_dataclass() -> None:
-    """(G5) output: a frozen dataclass equal to one built by its own __init__."""
+def test_output_is_an_immutable_record() -> None:
+    """(G5) output: an immutable named tuple equal to one built by its own constructor, typed fields."""
     p = fleet()[0]
     out = GuidanceLaw(p).step(k=0, x=1.0, y=2.0, psi=0.5, v=0.1, neighbors={}, others=[], obstacles=[])
-    with pytest.raises(dataclasses.FrozenInstanceError):
+    with pytest.raises(AttributeError):
         out.u_d = 0.0  # type: ignore[misc]
-    assert GuidanceOutput(**dataclasses.asdict(out)) == out
-    assert dataclasses.replace(out, k=3).k == 3
+    twin = GuidanceOutput(**out._asdict())
+    assert twin == out and hash(twin) == hash(out) and repr(twin) == repr(out)
+    assert out._replace(k=3).k == 3
+    assert type(out.k) is int and type(out.u_sat) is bool and type(out.u_d) is float
 
 
 # ---------------------------------------------------------------- closed loop

@@ -7,10 +7,11 @@ states of a short ``usv_sim.batch.simulate`` run of the default scenario.
 
 from __future__ import annotations
 
+import json
 import math
 import struct
 import subprocess
-import sys
+import tempfile
 from pathlib import Path
 from typing import Any, Callable
 
@@ -25,21 +26,22 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from usv_formation_msgs.msg import Contacts, GuidanceCommand, NeighborBroadcast, RunEvent, VesselState  # noqa: E402
 
-from usv_guidance import ros_common as rc  # noqa: E402
+from usv_runtime import ros_common as rc  # noqa: E402
+from usv_core import protocol as proto  # noqa: E402
 from usv_guidance.guidance import Broadcast, GuidanceLaw, GuidanceOutput, GuidanceParams, broadcast  # noqa: E402
 from usv_guidance.guidance_node import GuidanceNode  # noqa: E402
-from usv_guidance.lockstep import FiniteCheck, LockstepInbox, nonfinite_fields, stamp_ns  # noqa: E402
-from usv_guidance.node_runtime import FatalError, make_executor, spin_nodes, to_parameters  # noqa: E402
+from usv_runtime.lockstep import FiniteCheck, LockstepInbox, nonfinite_fields, stamp_ns  # noqa: E402
+from usv_runtime.node_runtime import FatalError, make_executor, spin_until_exit, to_parameters  # noqa: E402
 
 usv_sim = pytest.importorskip("usv_sim")
 from usv_sim import fleet  # noqa: E402
 from usv_sim.batch import simulate  # noqa: E402
-from usv_sim.params import guidance_node_parameters, write_params  # noqa: E402
-from usv_sim.scenario import load_scenario  # noqa: E402
+from usv_tools.params import guidance_node_parameters, write_params  # noqa: E402
+from usv_core.scenario import load_scenario  # noqa: E402
+from usv_runtime.install import executable, package_prefix  # noqa: E402
 
-VENV_BIN = Path(sys.executable).parent
 STEPS = 6
-SPIN_TIMEOUT = 10.0
+SPIN_TIMEOUT = 60.0  # generous: a loaded CI machine (only a failing test waits this long)
 
 
 # ---- pure helpers ------------------------------------------------------------------------------
@@ -64,6 +66,25 @@ def test_inbox_steps_in_order_and_rejects_past_future_duplicate() -> None:
     assert "from the past" in box.reject_reason("state", 0)
     with pytest.raises(RuntimeError, match="not complete"):
         box.pop()
+
+
+def test_inbox_stride_and_sparse_keys() -> None:
+    """sim.dt_guid = m dt_ctrl: a guidance inbox steps every m steps (stride), a controller's needs the command
+    at k % m == 0 only (every); inputs of other steps are refused, naming the rule."""
+    g = LockstepInbox(("state", "contacts"), stride=5)
+    assert "not a step of this node" in g.reject_reason("state", 3)
+    assert g.reject_reason("state", 5) is None and "too far ahead" in g.reject_reason("state", 10)
+    g.put("state", 0, "s0")
+    assert g.put("contacts", 0, "c0")
+    assert g.pop()[0] == 0 and g.next == 5
+    c = LockstepInbox(("state", "cmd"), every={"cmd": 5})
+    assert c.put("state", 0, "s0") is False and c.missing() == ["cmd"]
+    assert c.put("cmd", 0, "g0") and c.pop() == (0, {"state": "s0", "cmd": "g0"})
+    assert "k % 5 == 0 only" in c.reject_reason("cmd", 1)
+    assert c.missing() == ["state"]
+    assert c.put("state", 1, "s1") and c.pop() == (1, {"state": "s1"})
+    with pytest.raises(ValueError, match="every"):
+        LockstepInbox(("cmd",), every={"cmd": 5})
 
 
 def test_nonfinite_fields_and_stamp() -> None:
@@ -132,39 +153,42 @@ def assert_command_equals(m: GuidanceCommand, g: GuidanceOutput, dt_ns: int) -> 
 
 
 def make_node(ctx: Context, sc: Any, i: int, **params: Any) -> GuidanceNode:
-    """Guidance node of vessel i (1-based) with the parameters `usvf params` writes, plus overrides."""
-    flat = guidance_node_parameters(sc, i - 1)
-    flat.update(params)
-    return GuidanceNode(context=ctx, namespace=rc.ns(i), start_parameter_services=False,
-                        parameter_overrides=to_parameters(flat, [GuidanceParams]))
+    """Guidance node of vessel i (1-based) as `usvf run` builds it: the params file `usvf params`
+    writes (``--params-file``), the namespace, then ``-p name:=value`` for each override."""
+    d = Path(tempfile.mkdtemp(prefix="usvf-params-"))
+    write_params(sc, d)
+    extra = [a for k, v in params.items() for a in ("-p", f"{k}:={v if isinstance(v, str) else json.dumps(v)}")]
+    return GuidanceNode(context=ctx, start_parameter_services=False, use_global_arguments=False,
+                        cli_args=["--ros-args", "-r", f"__ns:={proto.ns(i)}", "--params-file",
+                                  str(d / f"usv{i}_guidance.yaml"), *extra])
 
 
 class Driver:
     """Stands in for the plant and the other vessels: publishes inputs, collects outputs."""
 
-    def __init__(self, ctx: Context, sc: Any, rec: Any, mode: str = rc.LOCKSTEP) -> None:
+    def __init__(self, ctx: Context, sc: Any, rec: Any, mode: str = proto.LOCKSTEP) -> None:
         self.sc, self.rec = sc, rec
         self.node = Node("driver", context=ctx, start_parameter_services=False)
         q = rc.data_qos(mode)
         N = sc.N
-        self.pub_state = {i: self.node.create_publisher(VesselState, rc.state_topic(i), q) for i in range(1, N + 1)}
-        self.pub_contacts = {i: self.node.create_publisher(Contacts, rc.contacts_topic(i), q) for i in range(1, N + 1)}
+        self.pub_state = {i: self.node.create_publisher(VesselState, proto.state_topic(i), q) for i in range(1, N + 1)}
+        self.pub_contacts = {i: self.node.create_publisher(Contacts, proto.contacts_topic(i), q) for i in range(1, N + 1)}
         self.pub_bc: dict[int, Any] = {}
         self.cmds: dict[int, list[GuidanceCommand]] = {i: [] for i in range(1, N + 1)}
         self.bcs: dict[int, list[NeighborBroadcast]] = {i: [] for i in range(1, N + 1)}
         self.events: list[RunEvent] = []
         for i in range(1, N + 1):
-            self.node.create_subscription(GuidanceCommand, rc.command_topic(i), self.cmds[i].append, q)
-        self.node.create_subscription(RunEvent, rc.EVENTS, self.events.append, rc.event_qos())
-        self.pub_event = self.node.create_publisher(RunEvent, rc.EVENTS, rc.event_qos())
+            self.node.create_subscription(GuidanceCommand, proto.command_topic(i), self.cmds[i].append, q)
+        self.node.create_subscription(RunEvent, proto.EVENTS, self.events.append, rc.event_qos())
+        self.pub_event = self.node.create_publisher(RunEvent, proto.EVENTS, rc.event_qos())
         self.q = q
 
     def listen_broadcast(self, i: int) -> None:
-        self.node.create_subscription(NeighborBroadcast, rc.broadcast_topic(i), self.bcs[i].append, self.q)
+        self.node.create_subscription(NeighborBroadcast, proto.broadcast_topic(i), self.bcs[i].append, self.q)
 
     def bc_publisher(self, j: int) -> Any:
         if j not in self.pub_bc:
-            self.pub_bc[j] = self.node.create_publisher(NeighborBroadcast, rc.broadcast_topic(j), self.q)
+            self.pub_bc[j] = self.node.create_publisher(NeighborBroadcast, proto.broadcast_topic(j), self.q)
         return self.pub_bc[j]
 
     def state_msg(self, i: int, k: int) -> VesselState:
@@ -201,7 +225,7 @@ class Driver:
 
 def spin_until(ex: Any, nodes: list[Node], pred: Callable[[], bool], timeout: float = SPIN_TIMEOUT) -> None:
     """Spin (with timeouts) until pred() holds; fail after ``timeout`` s."""
-    spin_nodes(ex, nodes, until=pred, timeout_sec=timeout)
+    spin_until_exit(ex, nodes, until=pred, timeout_sec=timeout, raise_failure=True)
     assert pred(), "timed out"
 
 
@@ -213,12 +237,12 @@ def broadcast_subscriptions(node: Node) -> set[str]:
 
 # ---- in-process ROS tests ------------------------------------------------------------------------
 def test_lockstep_vessel2_bitwise_adjacency_and_early_broadcast(ctx, run) -> None:
-    """USV2 of default: subscribes /usv1 and /usv4 broadcasts only; broadcast k before neighbours; commands bitwise; DONE ends it."""
+    """USV2 of default: subscribes /usv1 and /usv4 broadcasts only; broadcast k before neighbours; commands bitwise; DONE ends it."""  # noqa: E501
     sc, rec = run
     node = make_node(ctx, sc, 2)
     drv = Driver(ctx, sc, rec)
     drv.listen_broadcast(2)
-    ex = make_executor(ctx)
+    ex = make_executor("events", ctx)
     ex.add_node(node)
     ex.add_node(drv.node)
     try:
@@ -238,14 +262,15 @@ def test_lockstep_vessel2_bitwise_adjacency_and_early_broadcast(ctx, run) -> Non
             assert len(drv.cmds[2]) == k
             drv.pub_contacts[2].publish(drv.contacts_msg(2, k))
             drv.bc_publisher(1).publish(drv.broadcast_msg(1, k))
-            spin_nodes(ex, [node], timeout_sec=0.05)
+            spin_until_exit(ex, [node], timeout_sec=0.05, raise_failure=True)
             assert len(drv.cmds[2]) == k  # broadcast of 4 still missing
             drv.bc_publisher(4).publish(drv.broadcast_msg(4, k))
             spin_until(ex, [node], lambda: len(drv.cmds[2]) > k)
             assert_command_equals(drv.cmds[2][k], ref.step(**drv.law_inputs(2, k)), node.dt_ns)
         assert node.steps == STEPS and node.exit_code is None
         drv.pub_event.publish(RunEvent(level=RunEvent.DONE, node="/plant_node", k=STEPS))
-        assert spin_nodes(ex, [node], timeout_sec=SPIN_TIMEOUT) == 0
+        end = spin_until_exit(ex, [node], timeout_sec=SPIN_TIMEOUT, raise_failure=True)
+        assert end is not None and end.code == 0
     finally:
         ex.shutdown()
         node.destroy_node()
@@ -257,7 +282,7 @@ def test_lockstep_mutual_neighbours_2_4_do_not_deadlock(ctx, run) -> None:
     sc, rec = run
     n2, n4 = make_node(ctx, sc, 2), make_node(ctx, sc, 4)
     drv = Driver(ctx, sc, rec)
-    ex = make_executor(ctx)
+    ex = make_executor("events", ctx)
     for n in (n2, n4, drv.node):
         ex.add_node(n)
     try:
@@ -289,7 +314,7 @@ def test_lockstep_bad_data_and_timeout_are_fatal(ctx, run) -> None:
         (4, lambda d: d.pub_state[4].publish(d.state_msg(4, 0)),
          ["step_timeout", "step 0", "/usv2/broadcast", "/usv4/contacts"]),
     ]
-    ex = make_executor(ctx)
+    ex = make_executor("events", ctx)
     drv = Driver(ctx, sc, rec)
     ex.add_node(drv.node)
     try:
@@ -298,11 +323,11 @@ def test_lockstep_bad_data_and_timeout_are_fatal(ctx, run) -> None:
             node = make_node(ctx, sc, i, step_timeout=0.3)
             ex.add_node(node)
             try:
-                spin_until(ex, [node], lambda: drv.node.count_publishers(rc.EVENTS) >= 2
-                           and node.count_subscribers(rc.EVENTS) >= 2)
+                spin_until(ex, [node], lambda: drv.node.count_publishers(proto.EVENTS) >= 2
+                           and node.count_subscribers(proto.EVENTS) >= 2)
                 send(drv)
                 with pytest.raises(FatalError) as err:
-                    spin_nodes(ex, [node], timeout_sec=SPIN_TIMEOUT)
+                    spin_until_exit(ex, [node], timeout_sec=SPIN_TIMEOUT, raise_failure=True)
                 assert node.exit_code == 3
                 spin_until(ex, [drv.node], lambda: any(e.level == RunEvent.FATAL for e in drv.events))
                 ev = next(e for e in drv.events if e.level == RunEvent.FATAL)
@@ -325,19 +350,19 @@ def _fields(m: VesselState) -> dict[str, Any]:
 def test_realtime_waits_for_every_input_then_drops_bad_data(ctx, run) -> None:
     """Realtime: no command until every input was heard; NaN state / sender 99 dropped and counted, never propagated."""
     sc, rec = run
-    node = make_node(ctx, sc, 2, mode=rc.REALTIME)
-    drv = Driver(ctx, sc, rec, mode=rc.REALTIME)
-    ex = make_executor(ctx)
+    node = make_node(ctx, sc, 2, mode=proto.REALTIME)
+    drv = Driver(ctx, sc, rec, mode=proto.REALTIME)
+    ex = make_executor("events", ctx)
     ex.add_node(node)
     ex.add_node(drv.node)
     try:
         pubs = [drv.pub_state[2], drv.pub_contacts[2], drv.bc_publisher(1), drv.bc_publisher(4)]
         spin_until(ex, [node], lambda: all(p.get_subscription_count() >= 1 for p in pubs)
-                   and drv.node.count_publishers(rc.command_topic(2)) >= 1)
+                   and drv.node.count_publishers(proto.command_topic(2)) >= 1)
         drv.pub_state[2].publish(drv.state_msg(2, 0))
         drv.pub_contacts[2].publish(drv.contacts_msg(2, 0))
         drv.bc_publisher(1).publish(drv.broadcast_msg(1, 0))
-        spin_nodes(ex, [node], timeout_sec=0.3)
+        spin_until_exit(ex, [node], timeout_sec=0.3, raise_failure=True)
         assert not drv.cmds[2]  # 4 never heard from
         drv.bc_publisher(4).publish(drv.broadcast_msg(4, 0))
         spin_until(ex, [node], lambda: len(drv.cmds[2]) >= 3)
@@ -365,7 +390,7 @@ def test_executable_refuses_bad_parameters(tmp_path: Path, ros_env: dict[str, st
     """guidance_node exits 2 naming the parameter: vessel_id 0, a params file without dt_ctrl."""
     sc = load_scenario("default")
     write_params(sc, tmp_path)
-    exe = str(VENV_BIN / "guidance_node")
+    exe = str(executable("usv_guidance", "guidance_node"))
     base = [exe, "--ros-args", "-r", "__ns:=/usv2", "--params-file", str(tmp_path / "usv2_guidance.yaml")]
     p = subprocess.run(base + ["-p", "vessel_id:=0"], env=ros_env, capture_output=True, text=True, timeout=60)
     assert p.returncode == 2, p.stderr
@@ -376,7 +401,7 @@ def test_executable_refuses_bad_parameters(tmp_path: Path, ros_env: dict[str, st
     p = subprocess.run(base, env=ros_env, capture_output=True, text=True, timeout=60)
     assert p.returncode == 2, p.stderr
     assert "'dt_ctrl'" in p.stderr and "required" in p.stderr
-    lib_exe = VENV_BIN.parent / "lib" / "usv_guidance" / "guidance_node"  # where `ros2 run` looks
+    lib_exe = package_prefix("usv_guidance") / "lib" / "usv_guidance" / "guidance_node"  # where `ros2 run` looks
     p = subprocess.run([str(lib_exe), "--ros-args", "-p", "mode:=fast"], env=ros_env, capture_output=True,
                        text=True, timeout=60)
     assert p.returncode == 2 and "num_vessels" in p.stderr, p.stderr
@@ -386,7 +411,7 @@ def test_executable_bad_broadcast_is_fatal_exit_3(tmp_path: Path, ros_env: dict[
     """guidance_node process: a broadcast with sender 99 on /usv1/broadcast -> FATAL RunEvent, exit code 3."""
     sc = load_scenario("default")
     write_params(sc, tmp_path)
-    proc = subprocess.Popen([str(VENV_BIN / "guidance_node"), "--ros-args", "-r", "__ns:=/usv2", "--params-file",
+    proc = subprocess.Popen([str(executable("usv_guidance", "guidance_node")), "--ros-args", "-r", "__ns:=/usv2", "--params-file",
                              str(tmp_path / "usv2_guidance.yaml")], env=ros_env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     c = Context()
@@ -394,17 +419,17 @@ def test_executable_bad_broadcast_is_fatal_exit_3(tmp_path: Path, ros_env: dict[
     try:
         drv = Node("driver", context=c, start_parameter_services=False)
         events: list[RunEvent] = []
-        sub = drv.create_subscription(RunEvent, rc.EVENTS, events.append, rc.event_qos())
-        pub = drv.create_publisher(NeighborBroadcast, rc.broadcast_topic(1), rc.data_qos(rc.LOCKSTEP))
-        ex = make_executor(c)
+        sub = drv.create_subscription(RunEvent, proto.EVENTS, events.append, rc.event_qos())
+        pub = drv.create_publisher(NeighborBroadcast, proto.broadcast_topic(1), rc.data_qos(proto.LOCKSTEP))
+        ex = make_executor("events", c)
         ex.add_node(drv)
         # the node's events publisher must be matched: a volatile FATAL sent before that is lost
         spin_until(ex, [drv], lambda: sub.get_publisher_count() >= 1 and pub.get_subscription_count() >= 1
-                   or proc.poll() is not None, timeout=30.0)
+                   or proc.poll() is not None, timeout=120.0)
         assert proc.poll() is None, proc.communicate()
         pub.publish(NeighborBroadcast(vessel_id=99, k=0, hand_point=True))
-        spin_until(ex, [drv], lambda: bool(events), timeout=15.0)
-        out, err = proc.communicate(timeout=15.0)
+        spin_until(ex, [drv], lambda: bool(events), timeout=120.0)  # generous: a loaded CI machine
+        out, err = proc.communicate(timeout=120.0)
         assert proc.returncode == 3, err
         assert events[0].level == RunEvent.FATAL and events[0].node == "/usv2/guidance_node"
         assert "sender 99" in events[0].text and "/usv1/broadcast" in events[0].text and "step 0" in events[0].text

@@ -8,7 +8,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from usv_guidance.reference import COURSE_NORM_FLOOR, FormationOffset, ReferencePath, lead_compensated
+from usv_guidance.reference import (
+    COURSE_NORM_FLOOR,
+    FormationOffset,
+    ReferencePath,
+    path_at,
+    slot_at,
+    slot_constants,
+    slot_course,
+)
 
 finite = st.floats(min_value=-100.0, max_value=100.0, allow_nan=False, allow_infinity=False)
 times = st.floats(min_value=0.0, max_value=200.0, allow_nan=False, allow_infinity=False)
@@ -78,33 +86,46 @@ def test_formation_offset_rate_is_fd_derivative(
     assert (a[1] - b[1]) / (2 * h) == pytest.approx(vdy, abs=tol)
 
 
+def lead(off: FormationOffset, t: float, v0x: float, v0y: float, ell: float) -> tuple[float, float, float, float]:
+    """(G1) with lead compensation, as the guidance law runs it."""
+    return slot_at(t, slot_constants(off, lead=True, v0x=v0x, v0y=v0y, ell=ell))
+
+
 @settings(deadline=None)
-@given(pdx=finite, pdy=finite, vdx=finite, vdy=finite, v0x=finite, v0y=finite,
-       ell=st.floats(min_value=0.0, max_value=10.0))
+@given(bx=finite, by=finite, ax=finite, ay=finite, div=st.floats(min_value=0.5, max_value=50.0),
+       phase=finite, t=times, v0x=finite, v0y=finite, ell=st.floats(min_value=0.0, max_value=10.0))
 def test_lead_compensation_shifts_along_desired_course(
-    pdx: float, pdy: float, vdx: float, vdy: float, v0x: float, v0y: float, ell: float
+    bx: float, by: float, ax: float, ay: float, div: float, phase: float, t: float, v0x: float, v0y: float, ell: float
 ) -> None:
-    """(G1), C4: p~_id − p_id = ell (p0dot + pdot_id)/||p0dot + pdot_id||."""
-    tx, ty = lead_compensated(pdx, pdy, vdx, vdy, v0x, v0y, ell)
+    """(G1), C4: p~_id − p_id = ell (p0dot + pdot_id)/||p0dot + pdot_id||, the rate unchanged."""
+    off = FormationOffset(bx=bx, by=by, ax=ax, ay=ay, div=div, phase=phase)
+    pdx, pdy, vdx, vdy = off.at(t)
+    tx, ty, wx, wy = lead(off, t, v0x, v0y, ell)
+    assert (wx, wy) == (vdx, vdy)
     cx, cy = v0x + vdx, v0y + vdy
     n = math.hypot(cx, cy)
     if n >= COURSE_NORM_FLOOR:
         assert math.hypot(tx - pdx, ty - pdy) == pytest.approx(ell, rel=1e-9, abs=1e-9)
-        # parallel and same direction
-        assert (tx - pdx) * cx + (ty - pdy) * cy >= -1e-9
-        assert abs((tx - pdx) * cy - (ty - pdy) * cx) <= 1e-7 * (ell * n + 1.0)
+        # parallel and same direction, along the course unit vector of slot_course
+        ux, uy = slot_course(vdx, vdy, v0x, v0y)
+        assert (tx - pdx, ty - pdy) == pytest.approx((ell * ux, ell * uy), rel=1e-9, abs=1e-9)
     assert math.isfinite(tx) and math.isfinite(ty)
 
 
 def test_lead_compensation_hand_value_and_zero_velocity() -> None:
     """(G1), §8.1: hand value; the 1e-6 floor avoids a division by zero when the slot is at rest."""
-    tx, ty = lead_compensated(1.0, 2.0, 0.0, 0.0, 3.0, 4.0, 1.5)
-    assert (tx, ty) == pytest.approx((1.0 + 1.5 * 0.6, 2.0 + 1.5 * 0.8), abs=1e-15)
-    assert lead_compensated(1.0, 2.0, -3.0, -4.0, 3.0, 4.0, 1.5) == (1.0, 2.0)
+    still = FormationOffset.constant(1.0, 2.0)
+    assert lead(still, 7.0, 3.0, 4.0, 1.5) == pytest.approx((1.0 + 1.5 * 0.6, 2.0 + 1.5 * 0.8, 0.0, 0.0), abs=1e-15)
+    # slot velocity cancels the path velocity: pdot_id = -a sin(arg)/div = (-3, -4) at arg = pi/2
+    moving = FormationOffset(bx=1.0, by=2.0, ax=3.0, ay=4.0, div=1.0, phase=math.pi / 2)
+    tx, ty, _, _ = lead(moving, 0.0, 3.0, 4.0, 1.5)
+    px, py, _, _ = moving.at(0.0)
+    assert (tx, ty) == pytest.approx((px, py), abs=1e-12)
     # tiny but nonzero velocity below the floor: shift = ell * |c| / 1e-6 < ell
-    tx, ty = lead_compensated(0.0, 0.0, 0.0, 0.0, 5e-7, 0.0, 2.0)
-    assert (tx, ty) == pytest.approx((1.0, 0.0), abs=1e-12)
-    assert lead_compensated(1.0, 2.0, 0.1, 0.2, 3.0, 4.0, 0.0) == (1.0, 2.0)
+    assert lead(FormationOffset.constant(0.0, 0.0), 0.0, 5e-7, 0.0, 2.0)[:2] == pytest.approx((1.0, 0.0), abs=1e-12)
+    assert lead(still, 3.0, 3.0, 4.0, 0.0) == (1.0, 2.0, 0.0, 0.0)
+    assert slot_course(0.0, 0.0, 3.0, 4.0) == pytest.approx((0.6, 0.8), abs=1e-15)
+    assert path_at(2.0, PAPER_PATH.coeffs) == PAPER_PATH.at(2.0) == (2.0, 2.24 - 2.61, 1.0, 1.12)
 
 
 @pytest.mark.parametrize("div", [0.0, -1.0, math.nan, math.inf])

@@ -1,20 +1,32 @@
 """Distributed kinematic guidance law of one vessel: (G0)-(G5), (G9) and the command filter (F1).
 
 Spec ALGORITHM.md §3, §5, §6 and the execution order of §8 (steps 2-7 and the filter part of 11).
-Pure math on float pairs (no numpy, no rclpy): :meth:`GuidanceLaw.step` is called 80 000 times
-per simulated run, so it inlines (G1), (A2), (A4), (A5) with per-vessel constants precomputed in
-:meth:`GuidanceLaw.__init__`. The reference functions in :mod:`usv_guidance.reference` and
-:mod:`usv_guidance.apf` compute the same values and are what the tests compare against.
+Pure math on floats (no numpy, no rclpy). Each equation is one module function with its label in
+the docstring ((G1) in :mod:`usv_guidance.reference`, (A2)-(A5) in :mod:`usv_guidance.apf`, (G2),
+(G3), (G4), (G5), (G9), (F1) here); :meth:`GuidanceLaw.step` calls them in the order of §8, with
+their per-vessel constants precomputed as plain tuples in :meth:`GuidanceLaw.__init__`. The
+functions take and return floats and tuples only, so that a later vectorised fleet step can take
+them over unchanged in form.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
-from .apf import OBSTACLE_SKIP_DIST, ApfParams
-from .reference import COURSE_NORM_FLOOR, FormationOffset, ReferencePath
+from .apf import (
+    ApfParams,
+    obstacle_constants,
+    obstacle_gradient_sum,
+    repulsive_gains,
+    repulsive_term,
+    vessel_constants,
+    vessel_gradient_sum,
+)
+from .escape import escape_constants, vortex_obstacle_gradient_sum, vortex_vessel_gradient_sum
+from .reference import FormationOffset, ReferencePath, SlotConstants, path_at, slot_at, slot_constants, slot_course
 
 __all__ = [
     "SWAY_MODES",
@@ -25,6 +37,11 @@ __all__ = [
     "vessel_ell",
     "GuidanceOutput",
     "GuidanceLaw",
+    "distributed_error",
+    "constrained_error",
+    "guidance_law",
+    "output_limits",
+    "command_filter",
 ]
 
 #: Allowed values of GuidanceParams.sway_comp (G5).
@@ -32,14 +49,17 @@ SWAY_MODES: tuple[str, ...] = ("injection", "direct", "none", "paper")
 _SWAY_CODE: dict[str, int] = {"injection": 0, "direct": 1, "none": 2, "paper": 3}
 
 
+#: Builds a named tuple (Broadcast, GuidanceOutput) from one tuple without NamedTuple's keyword-parsing __new__.
+_new = tuple.__new__
+
+
 def _is_real(value: object) -> bool:
     """Validation helper for (G0)-(G5) parameters: a finite int/float that is not a bool."""
     return (not isinstance(value, bool)) and isinstance(value, (int, float)) and math.isfinite(value)
 
 
-@dataclass(frozen=True, kw_only=True, slots=True)
-class Broadcast:
-    """Eq. (G2): what vessel j sends at step k, its hand point (or position) h_j and its rate ḣ_j."""
+class Broadcast(NamedTuple):
+    """Eq. (G2): what vessel j sends at step k, its hand point (or position) h_j and its rate ḣ_j (immutable)."""
 
     vessel_id: int  #: sender id
     k: int  #: control step the data belong to
@@ -67,10 +87,8 @@ def broadcast(
         c = math.cos(psi)
         s = math.sin(psi)
         lr = ell * r
-        return Broadcast(
-            vessel_id=vessel_id, k=k, hx=x + ell * c, hy=y + ell * s, hdx=xdot - lr * s, hdy=ydot + lr * c
-        )
-    return Broadcast(vessel_id=vessel_id, k=k, hx=x, hy=y, hdx=xdot, hdy=ydot)
+        return _new(Broadcast, (vessel_id, k, x + ell * c, y + ell * s, xdot - lr * s, ydot + lr * c))
+    return _new(Broadcast, (vessel_id, k, x, y, xdot, ydot))
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -81,6 +99,7 @@ class NeighborSpec:
     weight: float  #: a_ij > 0
     offset: FormationOffset  #: p_jd(t)
     ell: float  #: ℓ_j = delta_{0,j}/d_j of vessel j (see vessel_ell), m
+    parent: bool = False  #: §16.2 parent edge: hop(j) < hop(i) in the nominal graph
 
     def __post_init__(self) -> None:
         """Eq. (G3): validate a_ij > 0, ℓ_j >= 0 and the offset type."""
@@ -129,6 +148,12 @@ class GuidanceParams:
     current_y: float  #: V_c y, Earth frame, m/s
     current_known: bool  #: use − d_i R^T V_c in (G5)
     apf: ApfParams
+    #: (E5): the slots p_jd of all vessels (entry j−1 = vessel j), for the desired courses ĉ_j of the
+    #: others; only read with apf.escape = "vortex" (empty = every other vessel counts as head-on-free).
+    course_slots: tuple[FormationOffset, ...] = ()
+    #: (F1) at the guidance rate: the law runs every ``guid_every`` control steps (sim.dt_guid / dt_ctrl),
+    #: so the filter advances by guid_every·Δt per step (the controller continues it in between, (F2))
+    guid_every: int = 1
 
     def __post_init__(self) -> None:
         """Eqs. (G0)-(G9), (F1): coerce K/neighbors to tuples and validate; ValueError names the field."""
@@ -164,6 +189,8 @@ class GuidanceParams:
                 raise ValueError(f"GuidanceParams.{name} must be > 0 (got {getattr(self, name)!r})")
         if not self.a0 >= 0.0:
             raise ValueError(f"GuidanceParams.a0 must be >= 0 (got {self.a0!r})")
+        if isinstance(self.guid_every, bool) or not isinstance(self.guid_every, int) or self.guid_every < 1:
+            raise ValueError(f"GuidanceParams.guid_every must be an int >= 1 (got {self.guid_every!r})")
         if not self.u_min < self.u_max:
             raise ValueError(f"GuidanceParams.u_max must be > u_min = {self.u_min!r} (got {self.u_max!r})")
         for name in ("degree_normalize", "neighbor_hand", "lead_comp", "current_known"):
@@ -177,6 +204,14 @@ class GuidanceParams:
             raise ValueError(f"GuidanceParams.reference must be a ReferencePath (got {type(self.reference).__name__})")
         if not isinstance(self.apf, ApfParams):
             raise ValueError(f"GuidanceParams.apf must be an ApfParams (got {type(self.apf).__name__})")
+        try:
+            slots = tuple(self.course_slots)
+        except TypeError:
+            raise ValueError(f"GuidanceParams.course_slots must be a sequence of FormationOffset "
+                             f"(got {self.course_slots!r})") from None
+        if not all(isinstance(o, FormationOffset) for o in slots):
+            raise ValueError("GuidanceParams.course_slots must contain FormationOffset only")
+        object.__setattr__(self, "course_slots", slots)
         if not self.degree > 0.0:
             raise ValueError(
                 f"GuidanceParams.a0/neighbors: degree d_i = sum a_ij + a_i0 must be > 0 (got {self.degree!r}); "
@@ -215,9 +250,12 @@ class GuidanceParams:
         return self.degree if self.degree_normalize else 1.0
 
 
-@dataclass(frozen=True, kw_only=True, slots=True)
-class GuidanceOutput:
-    """Eqs. (G3)-(G5), (G9), (F1), (A5): everything one guidance step produces for vessel i."""
+class GuidanceOutput(NamedTuple):
+    """Eqs. (G3)-(G5), (G9), (F1), (A5): everything one guidance step produces for vessel i.
+
+    An immutable named tuple (built by one ``tuple.__new__`` per step: a frozen dataclass costs
+    1.5 us more per step, a fifth of the whole law).
+    """
 
     vessel_id: int
     k: int
@@ -242,74 +280,144 @@ class GuidanceOutput:
     Pi: float  #: Pi_i (G4)
     vessel_active: bool  #: some pair gradient (A2) is non-zero
     obstacle_active: bool  #: some obstacle within Ro_hi (A4)
+    sigma: tuple[int, ...] = ()  #: (E4) latched σ per obstacle after this step (() with escape "none")
 
 
-def _make_output_constructor() -> Callable[..., GuidanceOutput]:
-    """(G5)/(F1) output: positional constructor of the frozen GuidanceOutput that skips its kw __init__."""
-    cls = GuidanceOutput
-    s = tuple(getattr(cls, name).__set__ for name in cls.__slots__)  # type: ignore[attr-defined]
-    if tuple(cls.__slots__) != (  # type: ignore[attr-defined]
-        "vessel_id", "k", "u_d", "r_d", "u_d_raw", "r_d_raw", "u_sat", "r_sat", "u_dc", "r_dc",
-        "u_dc_dot", "r_dc_dot", "ex", "ey", "zx", "zy", "qx", "qy", "zifx", "zify", "Pi",
-        "vessel_active", "obstacle_active",
-    ):  # pragma: no cover - guards the hand-written argument order below
-        raise RuntimeError("GuidanceOutput fields changed; update _make_output_constructor")
-
-    def make(
-        vessel_id: int, k: int, u_d: float, r_d: float, u_d_raw: float, r_d_raw: float, u_sat: bool,
-        r_sat: bool, u_dc: float, r_dc: float, u_dc_dot: float, r_dc_dot: float, ex: float, ey: float,
-        zx: float, zy: float, qx: float, qy: float, zifx: float, zify: float, Pi: float,
-        vessel_active: bool, obstacle_active: bool,
-        _new=object.__new__, _cls=cls,
-        _s0=s[0], _s1=s[1], _s2=s[2], _s3=s[3], _s4=s[4], _s5=s[5], _s6=s[6], _s7=s[7], _s8=s[8],
-        _s9=s[9], _s10=s[10], _s11=s[11], _s12=s[12], _s13=s[13], _s14=s[14], _s15=s[15], _s16=s[16],
-        _s17=s[17], _s18=s[18], _s19=s[19], _s20=s[20], _s21=s[21], _s22=s[22],
-    ) -> GuidanceOutput:
-        """(G5)/(F1) output: build a GuidanceOutput from positional values (same result as its __init__)."""
-        o = _new(_cls)
-        _s0(o, vessel_id)
-        _s1(o, k)
-        _s2(o, u_d)
-        _s3(o, r_d)
-        _s4(o, u_d_raw)
-        _s5(o, r_d_raw)
-        _s6(o, u_sat)
-        _s7(o, r_sat)
-        _s8(o, u_dc)
-        _s9(o, r_dc)
-        _s10(o, u_dc_dot)
-        _s11(o, r_dc_dot)
-        _s12(o, ex)
-        _s13(o, ey)
-        _s14(o, zx)
-        _s15(o, zy)
-        _s16(o, qx)
-        _s17(o, qy)
-        _s18(o, zifx)
-        _s19(o, zify)
-        _s20(o, Pi)
-        _s21(o, vessel_active)
-        _s22(o, obstacle_active)
-        return o
-
-    return make
+#: (G3) one communication neighbour as the law holds it: (j, a_ij, (G1) constants of its slot p̃_jd).
+NeighborConstants = tuple[int, float, SlotConstants]
 
 
-_new_output = _make_output_constructor()
+def distributed_error(
+    t: float,
+    x: float,
+    y: float,
+    a0: float,
+    p0: tuple[float, float, float, float],
+    slot: tuple[float, float, float, float],
+    nbrs: Sequence[NeighborConstants],
+    neighbors: Mapping[int, Broadcast],
+) -> tuple[float, float, float, float]:
+    """Eq. (G3), paper (10)/(16): (E_i, F_i) with the neighbours' slots p̃_jd(t) by (G1).
+
+    E_i = sum_j a_ij (p_i − h_j − (p̃_id − p̃_jd)) + a_i0 (p_i − p_0 − p̃_id),
+    F_i = sum_j a_ij (ḣ_j + ṗ_id − ṗ_jd) + a_i0 (ṗ_0 + ṗ_id); p0 = (p_0, ṗ_0), slot = (p̃_id, ṗ_id).
+    """
+    p0x, p0y, v0x, v0y = p0
+    pdx, pdy, vdx, vdy = slot
+    Ex = a0 * (x - p0x - pdx)
+    Ey = a0 * (y - p0y - pdy)
+    Fx = a0 * (v0x + vdx)
+    Fy = a0 * (v0y + vdy)
+    for jid, w, jslot in nbrs:
+        b = neighbors[jid]
+        if b.vessel_id != jid:
+            raise ValueError(f"neighbors[{jid}] holds the broadcast of vessel {b.vessel_id}")
+        qdx, qdy, wdx, wdy = slot_at(t, jslot)
+        Ex += w * (x - b.hx - (pdx - qdx))
+        Ey += w * (y - b.hy - (pdy - qdy))
+        Fx += w * (b.hdx + vdx - wdx)
+        Fy += w * (b.hdy + vdy - wdy)
+    return Ex, Ey, Fx, Fy
+
+
+def constrained_error(
+    Ex: float, Ey: float, zifx: float, zify: float, cs: float, sn: float, delta0: float, eps2: float
+) -> tuple[float, float, float, float, float, float, float]:
+    """Eq. (G4), paper (10)/(13): z = R(ψ)^T E, z̄ = z + [delta_{0,i}, 0], q = z̄ + R(ψ)^T z_if, Pi = sqrt(||q||² + eps_i²).
+
+    (cs, sn) = (cos ψ, sin ψ), eps2 = eps_i²; returns (z_x, z_y, (R^T z_if)_y, q_x, q_y, ||q||², Pi).
+    """
+    zx = cs * Ex + sn * Ey
+    zy = -sn * Ex + cs * Ey
+    wfx = cs * zifx + sn * zify
+    wfy = -sn * zifx + cs * zify
+    qx = zx + delta0 + wfx
+    qy = zy + wfy
+    qq = qx * qx + qy * qy
+    return zx, zy, wfy, qx, qy, qq, math.sqrt(qq + eps2)
+
+
+#: (G5) constants (k_1, k_2, d_i, delta_{0,i}, current known, V_c x, V_c y, sway code, (n_i eps_v)²).
+LawConstants = tuple[float, float, float, float, bool, float, float, int, float]
+
+
+def guidance_law(
+    qx: float, qy: float, qq: float, Pi: float, zy: float, wfy: float, Fx: float, Fy: float,
+    cs: float, sn: float, v: float, gc: LawConstants,
+) -> tuple[float, float]:
+    """Eq. (G5), paper (16) resolved (R3, R4, R10): (u_id, r_id) = chi_i^{-1} w_i before the clip (G9).
+
+    w = −K_i q/Pi + R^T F_i − d_i R^T V_c (current known) − q d_i v q_y/(||q||² + (n_i eps_v)²)
+    (sway "injection"; "direct": −[0, d_i v]; "none": nothing; "paper": −(q/Pi)(z_y d_i v + (R^T z_if)_y v)),
+    u_id = w_x/d_i, r_id = w_y/delta_{0,i}.
+    """
+    k1, k2, d, delta0, cur, vcx, vcy, sway, epsv2 = gc
+    wx = -k1 * qx / Pi + (cs * Fx + sn * Fy)
+    wy = -k2 * qy / Pi + (-sn * Fx + cs * Fy)
+    if cur:
+        wx -= d * (cs * vcx + sn * vcy)
+        wy -= d * (-sn * vcx + cs * vcy)
+    if sway == 0:  # injection
+        sc = d * v * qy / (qq + epsv2)
+        wx -= qx * sc
+        wy -= qy * sc
+    elif sway == 1:  # direct
+        wy -= d * v
+    elif sway == 3:  # paper (16) with ||q|| -> Pi
+        sc = (zy * d * v + wfy * v) / Pi
+        wx -= qx * sc
+        wy -= qy * sc
+    return wx / d, wy / delta0
+
+
+def output_limits(
+    u_raw: float, r_raw: float, lim: tuple[float, float, float]
+) -> tuple[float, float, bool, bool]:
+    """Eq. (G9), R22: u_id ← clip(u_id, u_min, u_max), r_id ← clip(r_id, −r_max, r_max); lim = (u_min, u_max, r_max).
+
+    Returns (u_id, r_id, u clipped, r clipped).
+    """
+    umin, umax, rmax = lim
+    if u_raw > umax:
+        u_c = umax
+        u_sat = True
+    elif u_raw < umin:
+        u_c = umin
+        u_sat = True
+    else:
+        u_c = u_raw
+        u_sat = False
+    if r_raw > rmax:
+        r_c = rmax
+        r_sat = True
+    elif r_raw < -rmax:
+        r_c = -rmax
+        r_sat = True
+    else:
+        r_c = r_raw
+        r_sat = False
+    return u_c, r_c, u_sat, r_sat
+
+
+def command_filter(x_c: float, x_f: float, alpha: float, T_f: float) -> tuple[float, float]:
+    """Eq. (F1), one channel: (x_f[k+1], ẋ_f[k]) = (x_f + alpha (x_c − x_f), (x_c − x_f)/T_f), alpha = 1 − exp(−Δt_g/T_f).
+
+    Δt_g is the guidance period (sim.dt_guid; by default the control step Δt)."""
+    e = x_c - x_f
+    return x_f + alpha * e, e / T_f
 
 
 class GuidanceLaw:
-    """Eqs. (G1)-(G5), (G9), (F1) for one vessel."""
+    """Eqs. (G1)-(G5), (G9), (F1) for one vessel: the per-vessel constants and the filter state."""
 
     __slots__ = (
-        "params", "_vid", "_dt", "_nbrs", "_own", "_ref", "_a0", "_d", "_k1", "_k2", "_eps2", "_delta0",
-        "_ell", "_lead", "_vc", "_cur", "_sway", "_epsv2", "_umin", "_umax", "_rmax", "_Tf", "_alpha",
-        "_rl2", "_rh2", "_de2", "_c4", "_ce", "_clamp", "_Ro_lo", "_Ro_hi", "_rho_min", "_inv_rho0",
-        "_g_o", "_d02", "_kc", "_ko", "_xf_u", "_xf_r", "_init",
+        "params", "_vid", "_dt", "_nbrs", "_own", "_ref", "_a0", "_d", "_eps2", "_delta0", "_gc", "_lim", "_Tf",
+        "_alpha", "_vc", "_oc", "_kc", "_ko", "_xf_u", "_xf_r", "_init", "_vortex", "_ec", "_sigma", "_courses",
+        "_nbrs_nominal", "_weights",
     )
 
     def __init__(self, params: GuidanceParams) -> None:
-        """Eqs. (G0), (A5), (F1): precompute the per-vessel constants."""
+        """Eqs. (G0), (A2), (A4), (A5), (G5), (G9), (F1): precompute the per-vessel constants."""
         if not isinstance(params, GuidanceParams):
             raise ValueError(f"params must be a GuidanceParams (got {type(params).__name__})")
         p = params
@@ -320,61 +428,93 @@ class GuidanceLaw:
         self._d = d
         self._a0 = float(p.a0)
         k1, k2 = p.K_i
-        self._k1 = k1
-        self._k2 = k2
         self._eps2 = p.eps_i * p.eps_i
         self._delta0 = p.delta0_i
-        self._ell = p.ell
-        self._lead = p.lead_comp
-        o = p.offset
-        self._own = (float(o.bx), float(o.by), float(o.ax), float(o.ay), float(o.div), float(o.phase))
-        self._nbrs = tuple(
-            (n.vessel_id, float(n.weight), float(n.offset.bx), float(n.offset.by), float(n.offset.ax),
-             float(n.offset.ay), float(n.offset.div), float(n.offset.phase), float(n.ell))
+        self._ref = p.reference.coeffs
+        v0x, v0y = self._ref[1], self._ref[3]
+        lead = p.lead_comp
+        self._own = slot_constants(p.offset, lead=lead, v0x=v0x, v0y=v0y, ell=p.ell)
+        self._nbrs: tuple[NeighborConstants, ...] = tuple(
+            (n.vessel_id, float(n.weight), slot_constants(n.offset, lead=lead, v0x=v0x, v0y=v0y, ell=n.ell))
             for n in p.neighbors
         )
-        r = p.reference
-        self._ref = (float(r.x0), float(r.vx), float(r.y0), float(r.vy))
-        self._vc = (float(p.current_x), float(p.current_y))
-        self._cur = p.current_known
-        self._sway = _SWAY_CODE[p.sway_comp]
         n_eps_v = p.n_i * p.eps_v
-        self._epsv2 = n_eps_v * n_eps_v
-        self._umin = float(p.u_min)
-        self._umax = float(p.u_max)
-        self._rmax = float(p.r_max)
+        self._gc: LawConstants = (
+            k1, k2, d, self._delta0, p.current_known, float(p.current_x), float(p.current_y),
+            _SWAY_CODE[p.sway_comp], n_eps_v * n_eps_v,
+        )
+        self._lim = (float(p.u_min), float(p.u_max), float(p.r_max))
         self._Tf = float(p.T_f)
-        self._alpha = 1.0 - math.exp(-self._dt / self._Tf)
-        a = p.apf
-        rl2 = a.R_lo * a.R_lo
-        rh2 = a.R_hi * a.R_hi
-        d_e = a.R_lo + a.eps_b
-        de2 = d_e * d_e
-        self._rl2 = rl2
-        self._rh2 = rh2
-        self._de2 = de2
-        self._c4 = 4.0 * (rh2 - rl2)
-        den = de2 - rl2
-        # (A2) coefficient at d_e, times d_e (unused when the band is empty, eps_b = 0, inside = "zero")
-        self._ce = self._c4 * (de2 - rh2) / (den * den * den) * d_e if den > 0.0 else 0.0
-        self._clamp = a.inside == "clamp"
-        self._Ro_lo = float(a.Ro_lo)
-        self._Ro_hi = float(a.Ro_hi)
-        self._rho_min = float(a.rho_min)
-        self._inv_rho0 = 1.0 / (a.Ro_hi - a.Ro_lo)
-        self._g_o = a.eta_s * a.R_ts
-        self._d02 = a.dg_floor * a.dg_floor
-        self._kc = p.n_i / (p.m_u * a.T_c)
-        self._ko = p.n_i / (p.m_u * a.T_o)
+        # (F1) over one guidance period guid_every·Δt (= Δt by default, bit for bit: 1·Δt == Δt)
+        self._alpha = 1.0 - math.exp(-(p.guid_every * self._dt) / self._Tf)
+        self._vc = vessel_constants(p.apf)
+        self._oc = obstacle_constants(p.apf)
+        self._kc, self._ko = repulsive_gains(m_u=p.m_u, n_i=p.n_i, apf=p.apf)
+        # §15 escape: (E1)-(E5) constants, the latch σ per obstacle (guidance state), the slots of ĉ_j
+        self._vortex = p.apf.escape == "vortex"
+        self._ec = escape_constants(p.apf, leader=p.a0 > 0.0)
+        self._sigma: list[int] = []
+        self._courses = tuple(slot_constants(o) for o in p.course_slots)
         self._xf_u = 0.0
         self._xf_r = 0.0
         self._init = False
+        self._nbrs_nominal = self._nbrs
+        self._weights = (self._a0, tuple(w for _, w, *_ in self._nbrs))
+
+    def set_weights(self, a0: float, weights: Sequence[float]) -> None:
+        """§16.2: effective a_i0 and a_ij (nominal neighbour order; 0 = edge dropped); d_i recomputed
+        wherever it enters ((G0) K_i, eps_i, delta_{0,i}, (A5) n_i, E_i/d_i, (G5)). ℓ_i, ℓ_j stay nominal.
+
+        The derived constants are computed exactly as in ``__init__``, so the nominal weights give
+        the nominal constants bit for bit."""
+        cur = self._weights
+        if weights is cur[1] and a0 == cur[0]:
+            return
+        key = (float(a0), tuple(float(w) for w in weights))
+        if key == cur:
+            if isinstance(weights, tuple):
+                self._weights = (cur[0], weights)  # identity check next time
+            return
+        if len(key[1]) != len(self._nbrs_nominal):
+            raise ValueError(f"set_weights: {len(self._nbrs_nominal)} weights expected, got {len(key[1])}")
+        p = self.params
+        self._weights = (key[0], weights) if isinstance(weights, tuple) and weights == key[1] else key
+        a0f, ws = key
+        self._nbrs = tuple((n[0], w) + tuple(n[2:]) for n, w in zip(self._nbrs_nominal, ws) if w > 0.0)
+        d = float(sum(ws) + a0f)
+        if not d > 0.0:
+            raise ValueError(f"set_weights: degree d_i must stay > 0 (got {d!r})")
+        self._d = d
+        self._a0 = a0f
+        s = d if p.degree_normalize else 1.0
+        k1, k2 = s * p.K[0], s * p.K[1]
+        eps_i = d * p.eps if p.degree_normalize else float(p.eps)
+        self._eps2 = eps_i * eps_i
+        self._delta0 = d * p.delta0 if p.degree_normalize else float(p.delta0)
+        n_i = d if p.degree_normalize else 1.0
+        n_eps_v = n_i * p.eps_v
+        self._gc = (
+            k1, k2, d, self._delta0, p.current_known, float(p.current_x), float(p.current_y),
+            _SWAY_CODE[p.sway_comp], n_eps_v * n_eps_v,
+        )
+        self._kc, self._ko = repulsive_gains(m_u=p.m_u, n_i=n_i, apf=p.apf)
+
+    @property
+    def weights(self) -> tuple[float, tuple[float, ...]]:
+        """§16.2: the effective (a_i0, (a_ij, ...)) in use."""
+        return self._weights
 
     def reset(self) -> None:
-        """Eq. (F1): make the filter uninitialised again (next step sets x_f = x_c)."""
+        """Eqs. (F1), (E4): make the filter uninitialised again (next step sets x_f = x_c), release every latch."""
         self._xf_u = 0.0
         self._xf_r = 0.0
         self._init = False
+        self._sigma = []
+
+    @property
+    def sigma(self) -> tuple[int, ...]:
+        """Eq. (E4): the latched turning direction σ per obstacle (0 = not latched), in the obstacles' order."""
+        return tuple(self._sigma)
 
     @property
     def filter_state(self) -> tuple[float, float] | None:
@@ -392,178 +532,46 @@ class GuidanceLaw:
         neighbors: Mapping[int, Broadcast],
         others: Sequence[tuple[float, float]],
         obstacles: Sequence[tuple[float, float]],
+        xdot: float = 0.0,
+        ydot: float = 0.0,
+        other_ids: Sequence[int] | None = None,
+        obstacle_velocities: Sequence[tuple[float, float]] | None = None,
     ) -> GuidanceOutput:
-        """Eqs. (G1), (G3), (A2), (A4), (A5), (G4), (G5), (G9), (F1) in the order of spec §8; advances the filter."""
-        cos = math.cos
-        sin = math.sin
-        hypot = math.hypot
+        """Eqs. (G1), (G3), (A2), (A4), (A5), (G4), (G5), (G9), (F1) in the order of spec §8; advances the filter.
+
+        With apf.escape = "vortex", (E5) replaces (A2) and (E1)-(E4) replace (A4); they read the own
+        measured ground velocity (xdot, ydot) (the (E3) stall gate) and the ids of ``others``
+        (default: every other vessel in id order) for their slot courses ĉ_j, and the obstacles must
+        come in the same order at every step (the latch σ is kept per position in that list).
+
+        §17: ``obstacles`` are the contacts' positions at t_k ((A3)/(A4) use them as they are);
+        ``obstacle_velocities`` their measured velocities, read only by the vortex (E5 with a moving
+        contact's course; None = every obstacle fixed).
+        """
         t = k * self._dt
-
         # (G1) virtual leader and own slot (lead-compensated if C4)
-        rx0, rvx, ry0, rvy = self._ref
-        p0x = rx0 + rvx * t
-        p0y = ry0 + rvy * t
-        bx, by, ax, ay, div, phase = self._own
-        arg = (t + phase) / div
-        ca = cos(arg)
-        sa = sin(arg)
-        pdx = bx + ax * ca
-        pdy = by + ay * ca
-        vdx = -ax * sa / div
-        vdy = -ay * sa / div
-        lead = self._lead
-        if lead:
-            cx = rvx + vdx
-            cy = rvy + vdy
-            cn = hypot(cx, cy)
-            if cn < COURSE_NORM_FLOOR:
-                cn = COURSE_NORM_FLOOR
-            g = self._ell / cn
-            pdx = pdx + g * cx
-            pdy = pdy + g * cy
-
+        p0 = path_at(t, self._ref)
+        slot = slot_at(t, self._own)
         # (G3) distributed error and feed-forward
-        a0 = self._a0
-        Ex = a0 * (x - p0x - pdx)
-        Ey = a0 * (y - p0y - pdy)
-        Fx = a0 * (rvx + vdx)
-        Fy = a0 * (rvy + vdy)
-        for jid, w, jbx, jby, jax, jay, jdiv, jphase, jell in self._nbrs:
-            b = neighbors[jid]
-            if b.vessel_id != jid:
-                raise ValueError(f"neighbors[{jid}] holds the broadcast of vessel {b.vessel_id}")
-            arg = (t + jphase) / jdiv
-            ca = cos(arg)
-            sa = sin(arg)
-            qdx = jbx + jax * ca
-            qdy = jby + jay * ca
-            wdx = -jax * sa / jdiv
-            wdy = -jay * sa / jdiv
-            if lead:
-                cx = rvx + wdx
-                cy = rvy + wdy
-                cn = hypot(cx, cy)
-                if cn < COURSE_NORM_FLOOR:
-                    cn = COURSE_NORM_FLOOR
-                g = jell / cn
-                qdx = qdx + g * cx
-                qdy = qdy + g * cy
-            Ex += w * (x - b.hx - (pdx - qdx))
-            Ey += w * (y - b.hy - (pdy - qdy))
-            Fx += w * (b.hdx + vdx - wdx)
-            Fy += w * (b.hdy + vdy - wdy)
+        Ex, Ey, Fx, Fy = distributed_error(t, x, y, self._a0, p0, slot, self._nbrs, neighbors)
         d = self._d
         edx = Ex / d
         edy = Ey / d
-
-        # (A2) inter-vessel gradient over N_i^c (R27)
-        gcx = 0.0
-        gcy = 0.0
-        vessel_active = False
-        rh2 = self._rh2
-        for ox, oy in others:
-            dx = x - ox
-            dy = y - oy
-            d2 = dx * dx + dy * dy
-            if d2 >= rh2:
-                continue
-            if d2 > self._de2:
-                den = d2 - self._rl2
-                c = self._c4 * (d2 - rh2) / (den * den * den)
-            elif d2 <= self._rl2 and not self._clamp:
-                continue
-            else:
-                dd = math.sqrt(d2)
-                if dd == 0.0:
-                    continue
-                c = self._ce / dd
-            gcx += c * dx
-            gcy += c * dy
-            vessel_active = True
-
-        # (A4) obstacle gradient, d_g² = ||E_i/d_i||² + d_0²
-        gox = 0.0
-        goy = 0.0
-        obstacle_active = False
-        Ro_hi = self._Ro_hi
-        dg2 = edx * edx + edy * edy + self._d02
-        for ox, oy in obstacles:
-            dx = x - ox
-            dy = y - oy
-            D = hypot(dx, dy)
-            if D >= Ro_hi:
-                continue
-            obstacle_active = True
-            if D < OBSTACLE_SKIP_DIST:
-                continue
-            rho = D - self._Ro_lo
-            if rho < self._rho_min:
-                rho = self._rho_min
-            bb = 1.0 / rho - self._inv_rho0
-            g = self._g_o
-            f_io = -g * bb * dg2 / (rho * rho * D)
-            f_i1 = g * bb * bb
-            gox += f_io * dx + f_i1 * edx
-            goy += f_io * dy + f_i1 * edy
-
-        # (A5) repulsive term, Earth frame
-        kc = self._kc
-        ko = self._ko
-        zifx = kc * gcx + ko * gox
-        zify = kc * gcy + ko * goy
-
-        # (G4) body-frame error, hand position, constrained error
-        cs = cos(psi)
-        sn = sin(psi)
-        zx = cs * Ex + sn * Ey
-        zy = -sn * Ex + cs * Ey
-        wfx = cs * zifx + sn * zify  # R^T z_if
-        wfy = -sn * zifx + cs * zify
-        qx = zx + self._delta0 + wfx
-        qy = zy + wfy
-        qq = qx * qx + qy * qy
-        Pi = math.sqrt(qq + self._eps2)
-
-        # (G5) the law
-        wx = -self._k1 * qx / Pi + (cs * Fx + sn * Fy)
-        wy = -self._k2 * qy / Pi + (-sn * Fx + cs * Fy)
-        if self._cur:
-            vcx, vcy = self._vc
-            wx -= d * (cs * vcx + sn * vcy)
-            wy -= d * (-sn * vcx + cs * vcy)
-        sway = self._sway
-        if sway == 0:  # injection
-            sc = d * v * qy / (qq + self._epsv2)
-            wx -= qx * sc
-            wy -= qy * sc
-        elif sway == 1:  # direct
-            wy -= d * v
-        elif sway == 3:  # paper (16) with ||q|| -> Pi
-            sc = (zy * d * v + wfy * v) / Pi
-            wx -= qx * sc
-            wy -= qy * sc
-        u_raw = wx / d
-        r_raw = wy / self._delta0
-
-        # (G9) output limits
-        u_sat = True
-        if u_raw > self._umax:
-            u_c = self._umax
-        elif u_raw < self._umin:
-            u_c = self._umin
+        # (A2), (A4), (A5) repulsive term
+        vortex = self._vortex
+        if vortex:
+            gcx, gcy, gox, goy, vessel_active, obstacle_active = self._vortex_gradients(
+                t, x, y, edx, edy, slot, others, obstacles, xdot, ydot, other_ids, obstacle_velocities)
         else:
-            u_c = u_raw
-            u_sat = False
-        rmax = self._rmax
-        r_sat = True
-        if r_raw > rmax:
-            r_c = rmax
-        elif r_raw < -rmax:
-            r_c = -rmax
-        else:
-            r_c = r_raw
-            r_sat = False
-
+            gcx, gcy, vessel_active = vessel_gradient_sum(x, y, others, self._vc)
+            gox, goy, obstacle_active = obstacle_gradient_sum(x, y, edx, edy, obstacles, self._oc)
+        zifx, zify = repulsive_term(gcx, gcy, gox, goy, self._kc, self._ko)
+        # (G4), (G5), (G9)
+        cs = math.cos(psi)
+        sn = math.sin(psi)
+        zx, zy, wfy, qx, qy, qq, Pi = constrained_error(Ex, Ey, zifx, zify, cs, sn, self._delta0, self._eps2)
+        u_raw, r_raw = guidance_law(qx, qy, qq, Pi, zy, wfy, Fx, Fy, cs, sn, v, self._gc)
+        u_c, r_c, u_sat, r_sat = output_limits(u_raw, r_raw, self._lim)
         # (F1) command filter: output and derivative from the old state, then the exact update
         if not self._init:
             self._xf_u = u_c
@@ -571,14 +579,40 @@ class GuidanceLaw:
             self._init = True
         xf_u = self._xf_u
         xf_r = self._xf_r
-        eu = u_c - xf_u
-        er = r_c - xf_r
-        Tf = self._Tf
-        alpha = self._alpha
-        self._xf_u = xf_u + alpha * eu
-        self._xf_r = xf_r + alpha * er
-
-        return _new_output(
-            self._vid, k, u_c, r_c, u_raw, r_raw, u_sat, r_sat, xf_u, xf_r, eu / Tf, er / Tf,
+        self._xf_u, u_dot = command_filter(u_c, xf_u, self._alpha, self._Tf)
+        self._xf_r, r_dot = command_filter(r_c, xf_r, self._alpha, self._Tf)
+        return _new(GuidanceOutput, (
+            self._vid, k, u_c, r_c, u_raw, r_raw, u_sat, r_sat, xf_u, xf_r, u_dot, r_dot,
             Ex, Ey, zx, zy, qx, qy, zifx, zify, Pi, vessel_active, obstacle_active,
-        )
+            tuple(self._sigma) if vortex else (),
+        ))
+
+    def _vortex_gradients(
+        self, t: float, x: float, y: float, edx: float, edy: float, slot: tuple[float, float, float, float],
+        others: Sequence[tuple[float, float]], obstacles: Sequence[tuple[float, float]], xdot: float, ydot: float,
+        other_ids: Sequence[int] | None, obstacle_velocities: Sequence[tuple[float, float]] | None = None,
+    ) -> tuple[float, float, float, float, bool, bool]:
+        """Eqs. (E1)-(E5), §15: G^c_i by (E5), G^o_i by (E1) with the latch (E2)/(E4) and the gates (E3)."""
+        v0x, v0y = self._ref[1], self._ref[3]
+        cx, cy = slot_course(slot[2], slot[3], v0x, v0y)  # ĉ_i (G1), with or without lead_comp
+        if len(self._sigma) != len(obstacles):
+            if self._sigma:
+                raise ValueError(f"escape 'vortex': the obstacle list changed length ({len(self._sigma)} -> "
+                                 f"{len(obstacles)}); the latch needs every obstacle at every step")
+            self._sigma = [0] * len(obstacles)
+        ec = self._ec
+        gox, goy, o_act = vortex_obstacle_gradient_sum(x, y, edx, edy, obstacles, self._sigma, self._oc, ec,
+                                                       cx, cy, xdot, ydot, obstacle_velocities)
+        if ec[6] > 0.0 and others:
+            ids = other_ids if other_ids is not None else [j for j in range(1, len(others) + 2) if j != self._vid]
+            courses = []
+            for j in ids:
+                if 1 <= j <= len(self._courses):
+                    _, _, wdx, wdy = slot_at(t, self._courses[j - 1])
+                    courses.append(slot_course(wdx, wdy, v0x, v0y))
+                else:  # no slot known: treat as same course (no head-on rotation)
+                    courses.append((cx, cy))
+            gcx, gcy, c_act = vortex_vessel_gradient_sum(x, y, others, courses, self._vc, ec[6], ec[7], cx, cy)
+        else:
+            gcx, gcy, c_act = vessel_gradient_sum(x, y, others, self._vc)
+        return gcx, gcy, gox, goy, c_act, o_act

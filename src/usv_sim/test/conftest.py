@@ -1,8 +1,4 @@
-"""Make the source packages importable when this test dir is run on its own.
-
-(The repository-root conftest.py does the same when pytest runs from the root; this one covers
-``pytest src/usv_sim/test/...`` where the rootdir is the test dir.)
-"""
+"""pytest setup for usv_sim: the source packages import from the tree even when not installed."""
 
 from __future__ import annotations
 
@@ -10,7 +6,7 @@ import sys
 from pathlib import Path
 
 _SRC = Path(__file__).resolve().parents[2]
-for _pkg in ("usv_guidance", "usv_control", "usv_sim"):
+for _pkg in sorted(p.name for p in _SRC.iterdir() if (p / "setup.py").is_file()):
     _p = str(_SRC / _pkg)
     if _p not in sys.path:
         sys.path.insert(0, _p)

@@ -7,11 +7,11 @@ import math
 import pytest
 
 from usv_control.smc import QuantizedController
-from usv_guidance.paramcodec import decode, encode
+from usv_core.paramcodec import decode, encode
 from usv_guidance.guidance import GuidanceParams
 from usv_control.smc import ControllerParams
 from usv_sim import fleet
-from usv_sim.scenario import load_scenario
+from usv_core.scenario import load_scenario
 
 
 def test_controller_params_default():

@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import math
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -18,13 +17,13 @@ from nav_msgs.msg import Path as PathMsg
 from rclpy.serialization import deserialize_message, serialize_message
 from visualization_msgs.msg import Marker, MarkerArray
 
-from usv_guidance import ros_common as rc
+from usv_core import protocol as proto
 from usv_sim import fleet, viz
-from usv_sim.bag import expected_topics
+from usv_tools.topics import expected_topics
 from usv_sim.plant_node import RECORDER_NODE, expected_graph, viz_period
-from usv_sim.scenario import load_scenario
+from usv_core.scenario import load_scenario
+from usv_runtime.install import executable
 
-VENV_BIN = Path(sys.executable).parent
 ROOT = Path(__file__).resolve().parents[3]
 LAYOUT = ROOT / "foxglove" / "usv-formation.json"
 
@@ -212,6 +211,34 @@ def test_graph_edges_are_the_adjacency(overrides):
         assert got == {(1, 0), (2, 1), (2, 4), (3, 1), (3, 5), (4, 2), (5, 3)}
 
 
+def test_graph_arrows_take_the_colour_of_their_link_class():
+    """§16.2 on the markers: a graph edge keeps the colour of whom it listens to while fresh, and is
+    STALE_EDGE_COLOR while stale and LOST_EDGE_COLOR while lost; the leader's edges (p_0) never change."""
+    sc = load_scenario("default")
+    fm = viz.FleetMarkers(sc)
+    assert fm.link_edges == ((2, 1), (2, 4), (3, 1), (3, 5), (4, 2), (5, 3))
+    p0, slots = viz.reference_at(sc, 1.0)
+
+    def colours(classes):
+        msg = fm.update(1, 0, _states(sc, 1.0), p0, slots, link_classes=classes)
+        wire = deserialize_message(serialize_message(msg), MarkerArray)
+        return {m.id: (round(m.color.r, 6), round(m.color.g, 6), round(m.color.b, 6)) for m in wire.markers if m.ns == "graph"}
+
+    def rgb(c):
+        return tuple(round(x, 6) for x in c)
+    nominal = colours(None)
+    assert colours([0] * 6) == nominal
+    got = colours([0, 1, 2, 0, 2, 1])
+    gid = {e: viz.graph_marker_id(sc.N, *e) for e in fm.link_edges}
+    assert got[gid[(2, 1)]] == nominal[gid[(2, 1)]] == rgb(viz.vessel_color(1))
+    assert got[gid[(2, 4)]] == got[gid[(5, 3)]] == rgb(viz.STALE_EDGE_COLOR)
+    assert got[gid[(3, 1)]] == got[gid[(4, 2)]] == rgb(viz.LOST_EDGE_COLOR)
+    assert got[viz.graph_marker_id(sc.N, 1, 0)] == rgb(viz.LEADER_COLOR)
+    assert colours([0] * 6) == nominal  # back to fresh: the speaker's colour again
+    assert len({rgb(viz.STALE_EDGE_COLOR), rgb(viz.LOST_EDGE_COLOR), rgb(viz.LEADER_COLOR), rgb(viz.OBSTACLE_COLOR),
+                *(rgb(viz.vessel_color(i)) for i in range(1, 11))}) == 14  # every colour distinct
+
+
 # ---- plant: rate and expected graph ---------------------------------------------------------------
 def test_viz_period():
     assert viz_period(2.0, 0.01) == 50
@@ -224,19 +251,19 @@ def test_viz_period():
 def test_expected_graph_waits_only_for_the_recorder_on_display_topics():
     sc = load_scenario("default")
     ex = {e.topic: e for e in expected_graph(sc)}
-    for t in [rc.MARKERS] + [rc.path_topic(i) for i in range(1, sc.N + 1)]:
+    for t in [proto.MARKERS] + [proto.path_topic(i) for i in range(1, sc.N + 1)]:
         assert ex[t].publishers == {"/plant_node"} and ex[t].subscribers == {RECORDER_NODE}
     no_rec = {e.topic: e for e in expected_graph(sc, recorder=False)}
-    assert no_rec[rc.MARKERS].subscribers == set() and no_rec[rc.path_topic(3)].subscribers == set()
+    assert no_rec[proto.MARKERS].subscribers == set() and no_rec[proto.path_topic(3)].subscribers == set()
     off = {e.topic for e in expected_graph(sc, viz=False)}
-    assert rc.MARKERS not in off and not any(t.endswith("/path") for t in off)
+    assert proto.MARKERS not in off and not any(t.endswith("/path") for t in off)
 
 
 # ---- a recorded run ------------------------------------------------------------------------------
 def test_lockstep_run_records_paths_and_markers_at_2_hz(tmp_path, ros_env):
     T = 3.0
     out = tmp_path / "run"
-    r = subprocess.run([str(VENV_BIN / "usvf"), "run", "default", "--set", f"sim.T={T}", "--set", "metrics.ss_window=3",
+    r = subprocess.run([str(executable("usv_tools", "usvf")), "run", "default", "--set", f"sim.T={T}", "--set", "metrics.ss_window=3",  # noqa: E501
                         "--isolation", "single", "--out", str(out), "--no-figures"],
                        env=ros_env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
@@ -249,32 +276,32 @@ def test_lockstep_run_records_paths_and_markers_at_2_hz(tmp_path, ros_env):
     last: dict[str, object] = {}
     with open(out / "bag" / "bag_0.mcap", "rb") as f:
         for schema, ch, msg, dec in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
-            if ch.topic == rc.MARKERS or ch.topic.endswith("/path"):
+            if ch.topic == proto.MARKERS or ch.topic.endswith("/path"):
                 times.setdefault(ch.topic, []).append(msg.log_time)
                 last[ch.topic] = dec
-                assert schema.name == ("visualization_msgs/msg/MarkerArray" if ch.topic == rc.MARKERS
+                assert schema.name == ("visualization_msgs/msg/MarkerArray" if ch.topic == proto.MARKERS
                                        else "nav_msgs/msg/Path")
     want_t = [k * 500_000_000 for k in range(int(T * 2) + 1)]  # 2 Hz of sim time: T * 2 + 1 messages
-    assert sorted(times) == sorted([rc.MARKERS] + [rc.path_topic(i) for i in range(1, N + 1)])
+    assert sorted(times) == sorted([proto.MARKERS] + [proto.path_topic(i) for i in range(1, N + 1)])
     for i in range(1, N + 1):
-        assert times[rc.path_topic(i)] == want_t  # log time = header stamp
-        p = last[rc.path_topic(i)]
+        assert times[proto.path_topic(i)] == want_t  # log time = header stamp
+        p = last[proto.path_topic(i)]
         assert p.header.frame_id == "map" and (p.header.stamp.sec, p.header.stamp.nanosec) == (3, 0)
         assert [ps.header.stamp.sec * 10**9 + ps.header.stamp.nanosec for ps in p.poses] == want_t
-    assert len(times[rc.MARKERS]) == len(want_t)
-    assert all(abs(a - b) <= 20_000_000 for a, b in zip(times[rc.MARKERS], want_t))  # no header: the /clock time
-    ma = last[rc.MARKERS]
+    assert len(times[proto.MARKERS]) == len(want_t)
+    assert all(abs(a - b) <= 20_000_000 for a, b in zip(times[proto.MARKERS], want_t))  # no header: the /clock time
+    ma = last[proto.MARKERS]
     assert {m.ns for m in ma.markers} == set(viz.NAMESPACES)
     assert all((m.header.stamp.sec, m.header.stamp.nanosec) == (3, 0) for m in ma.markers)
     # the last path pose is the vessel's final state as recorded on /usv<i>/state
     with open(out / "bag" / "bag_0.mcap", "rb") as f:
         final = {}
-        for _, ch, _, dec in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
-                topics=[rc.state_topic(i) for i in range(1, N + 1)]):
+        for _, _ch, _, dec in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+                topics=[proto.state_topic(i) for i in range(1, N + 1)]):
             if dec.k == sc.sim.K:
                 final[dec.vessel_id] = (dec.x, dec.y, dec.psi)
     for i in range(1, N + 1):
-        pose = last[rc.path_topic(i)].poses[-1].pose
+        pose = last[proto.path_topic(i)].poses[-1].pose
         assert (pose.position.x, pose.position.y) == final[i][:2]
         assert (pose.orientation.z, pose.orientation.w) == viz.yaw_quaternion(final[i][2])[2:]
 
@@ -301,14 +328,54 @@ def test_foxglove_layout_is_valid_and_names_the_topics():
     for key in ("distance", "target", "targetOffset", "targetOrientation", "thetaOffset", "fovy", "near", "far"):
         assert key in cam
     topics = three["topics"]
-    want = [rc.MARKERS] + [t for i in range(1, 6) for t in (rc.path_topic(i), rc.odom_topic(i))]
+    want = [proto.MARKERS] + [t for i in range(1, 6) for t in (proto.path_topic(i), proto.odom_topic(i))]
     for t in want:
         assert topics[t]["visible"] is True, t
     plots = [v for k, v in cfg.items() if k.startswith("Plot!")]
     assert plots and any(p["value"] == "/usv1/guidance_cmd.u_d" for pl in plots for p in pl["paths"])
     raw = [v for k, v in cfg.items() if k.startswith("RawMessages!")]
-    assert [r["topicPath"] for r in raw] == [rc.EVENTS]
+    assert [r["topicPath"] for r in raw] == [proto.EVENTS]
     # every topic the layout names is one the system records
     recorded = {t for t, _ in expected_topics(load_scenario("default"))}
     named = set(topics) | {p["value"].split(".")[0] for pl in plots for p in pl["paths"]} | {r["topicPath"] for r in raw}
     assert named <= recorded, named - recorded
+
+
+def test_lockstep_run_with_faults_colours_lost_and_stale_edges(tmp_path, ros_env):
+    """The plant's markers of a faulty lockstep run: every recorded graph arrow has the colour of its edge's class
+    at that step (usv_guidance.degradation.EdgeClasses, which replays the receivers' monitors: see
+    usv_sim/test/test_comms_batch.py), and the run shows fresh, stale and lost edges."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from usv_core.comms import LinkModel
+    from usv_guidance.degradation import EdgeClasses
+    sets = ["sim.T=2.0", "metrics.ss_window=1.0", "comms.stale_after=0.05", "comms.lost_after=0.2",
+            "comms.links=[{from: 1, to: 2, delay: 0.1}]", "comms.outages=[{t0: 0.5, t1: 1.2, vessels: [3]}]"]
+    out = tmp_path / "run"
+    args = [str(executable("usv_tools", "usvf")), "run", "default", "--isolation", "single", "--out", str(out),
+            "--no-figures"]
+    for x in sets:
+        args += ["--set", x]
+    r = subprocess.run(args, env=ros_env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    sc = load_scenario("default", sets)
+    fm = viz.FleetMarkers(sc)
+    ec = EdgeClasses(LinkModel(sc.comms, n=sc.N, dt=sc.sim.dt_ctrl), fm.link_edges)
+    palette = [{e: tuple(round(x, 6) for x in (viz.vessel_color(e[1]), viz.STALE_EDGE_COLOR, viz.LOST_EDGE_COLOR)[c])
+                for e in fm.link_edges} for c in range(3)]
+    gid = {viz.graph_marker_id(sc.N, *e): e for e in fm.link_edges}
+    seen = set()
+    n = 0
+    with open(out / "bag" / "bag_0.mcap", "rb") as f:
+        for _, _ch, _, ma in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+                topics=[proto.MARKERS]):
+            st = ma.markers[0].header.stamp
+            k = round((st.sec + 1e-9 * st.nanosec) / sc.sim.dt_ctrl)
+            classes = dict(zip(fm.link_edges, ec.step(k)))
+            for m in ma.markers:
+                if m.ns == "graph" and m.id in gid:
+                    e = gid[m.id]
+                    assert (round(m.color.r, 6), round(m.color.g, 6), round(m.color.b, 6)) == palette[classes[e]][e], (k, e)
+                    seen.add(classes[e])
+            n += 1
+    assert n == 5 and seen == {0, 1, 2}

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 
+from usv_control.hold import HoldParams
 from usv_control.rbf import RbfParams
 from usv_control.smc import ChannelParams, ControllerParams
 from usv_guidance.apf import ApfParams
@@ -15,7 +16,7 @@ from usv_guidance.guidance import GuidanceParams, NeighborSpec, vessel_ell
 from usv_guidance.reference import FormationOffset, ReferencePath
 
 from .model import Current, Disturbance, FleetPlant, HullParams, State
-from .scenario import Scenario
+from usv_core.scenario import Scenario
 
 
 def reference_path(sc: Scenario) -> ReferencePath:
@@ -36,7 +37,11 @@ def apf_params(sc: Scenario) -> ApfParams:
     a = sc.apf
     return ApfParams(R_lo=a.R_lo, R_hi=a.R_hi, inside=a.inside, eps_b=a.eps_b, Ro_lo=a.Ro_lo,
                      Ro_hi=a.Ro_hi, R_ts=a.R_ts, eta_s=a.eta_s, rho_min=a.rho_min,
-                     dg_floor=a.dg_floor, T_c=a.T_c, T_o=a.T_o)
+                     dg_floor=a.dg_floor, T_c=a.T_c, T_o=a.T_o, escape=a.escape, esc_kappa_o=a.esc_kappa_o,
+                     esc_ell_b=a.esc_ell_b, esc_hyst=a.esc_hyst, esc_gate=a.esc_gate,
+                     esc_gate_follower=a.esc_gate if a.esc_gate_follower is None else a.esc_gate_follower,
+                     esc_v_stall=a.esc_v_stall, esc_ahead_pow=a.esc_ahead_pow, esc_kappa_c=a.esc_kappa_c,
+                     esc_pair_gate=a.esc_pair_gate)
 
 
 def hand_distance(sc: Scenario, i: int) -> float:
@@ -49,9 +54,10 @@ def guidance_params(sc: Scenario, i: int) -> GuidanceParams:
     """Guidance-law parameters (G0)-(G9), (F1) of vessel index i (0-based)."""
     g = sc.guidance
     cvx, cvy = sc.current.velocity
+    hops = sc.graph.hops()
     neighbors = tuple(
         NeighborSpec(vessel_id=j + 1, weight=float(a_ij), offset=formation_offset(sc, j),
-                     ell=hand_distance(sc, j))
+                     ell=hand_distance(sc, j), parent=hops[j] < hops[i])
         for j, a_ij in sc.graph.neighbors(i))
     return GuidanceParams(
         vessel_id=i + 1, dt_ctrl=sc.sim.dt_ctrl, a0=float(sc.graph.a0[i]), neighbors=neighbors,
@@ -60,7 +66,14 @@ def guidance_params(sc: Scenario, i: int) -> GuidanceParams:
         u_min=g.u_min, u_max=g.u_max, r_max=g.r_max, T_f=g.T_f,
         degree_normalize=g.degree_normalize, neighbor_hand=g.neighbor_hand, lead_comp=g.lead_comp,
         sway_comp=g.sway_comp, eps_v=g.eps_v, m_u=sc.vessels.m_u[i],
-        current_x=cvx, current_y=cvy, current_known=sc.current.known, apf=apf_params(sc))
+        current_x=cvx, current_y=cvy, current_known=sc.current.known, apf=apf_params(sc),
+        course_slots=tuple(formation_offset(sc, j) for j in range(sc.N)) if sc.apf.escape == "vortex" else (),
+        guid_every=sc.sim.guid_every)
+
+
+def hold_params(sc: Scenario) -> HoldParams:
+    """(F2): how a controller continues the guidance command between guidance steps (sim.dt_guid)."""
+    return HoldParams(dt_ctrl=sc.sim.dt_ctrl, every=sc.sim.guid_every, T_f=sc.guidance.T_f)
 
 
 def rbf_params(sc: Scenario) -> RbfParams:
@@ -116,6 +129,29 @@ def fleet_plant(sc: Scenario) -> FleetPlant:
     return FleetPlant(hulls=[hull_params(sc, i) for i in range(sc.N)], disturbance=disturbance(sc),
                       current=current(sc), dt_ctrl=sc.sim.dt_ctrl, dt_plant=sc.sim.dt_plant,
                       initial=[initial_state(sc, i) for i in range(sc.N)])
+
+
+def obstacle_velocities(sc: Scenario) -> list[tuple[float, float]] | None:
+    """§17: the constant velocity of every obstacle (scenario order), None when none moves (fixed obstacles:
+    the plant and the laws then run exactly the code of a fixed-obstacle scenario)."""
+    return [tuple(map(float, v)) for v in sc.obstacle_velocities()] if sc.moving else None  # type: ignore[misc]
+
+
+def obstacle_positions(p0: list[tuple[float, float]], vel: list[tuple[float, float]] | None, t: float
+                       ) -> list[tuple[float, float]]:
+    """§17, the plant's contacts: p_b(t) = p_b(0) + v_b t (constant velocity, t = k dt_ctrl, never
+    accumulated); a fixed obstacle (v = 0, or ``vel`` None) keeps its position object exactly."""
+    if vel is None:
+        return p0
+    return [p if (v[0] == 0.0 and v[1] == 0.0) else (p[0] + v[0] * t, p[1] + v[1] * t) for p, v in zip(p0, vel)]
+
+
+def in_range_index(xi: float, yi: float, points: list[tuple[float, float]], rng: float | None) -> list[int]:
+    """Indices of the contacts within the sensor range (``sensing.range``; None = unlimited), in order."""
+    if rng is None:
+        return list(range(len(points)))
+    r2 = rng * rng
+    return [b for b, p in enumerate(points) if (p[0] - xi) ** 2 + (p[1] - yi) ** 2 <= r2]
 
 
 def in_range(xi: float, yi: float, points: list[tuple[float, float]], rng: float | None

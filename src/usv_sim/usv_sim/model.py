@@ -1,7 +1,9 @@
 """3-DOF under-actuated vessel model with current and wave disturbances, and its RK4 integrator.
 
 Pure Python (scalar ``math`` on floats: 2- and 6-vectors are too small for numpy to pay off).
-The plant node and the in-process simulator both integrate the fleet with :class:`FleetPlant`.
+The plant node and the in-process simulator both integrate the fleet with :class:`FleetPlant`, whose
+RK4 sub-steps are :func:`rk4_step` on :func:`derivative` (Eqs. (P1)-(P3)); the measured ground
+velocity and the true dynamics of metric M8 are :func:`derivative` too.
 """
 
 from __future__ import annotations
@@ -61,108 +63,82 @@ class Current:
         return cls(vx=u_c * math.cos(phi_c), vy=u_c * math.sin(phi_c))
 
 
-def hydrodynamics(u: float, v: float, r: float, hull: HullParams) -> tuple[float, float, float]:
-    """Eq. (P3): the unknown dynamics (f_u, f_v, f_r)."""
-    h = hull
-    f_u = -h.X_uuu * u * u * u - h.X_uu * abs(u) * u - h.X_u * u + h.m_v * v * r + h.m_23 * r * r
-    f_v = -h.m_u * u * r - (h.Y_v + h.Y_vv * abs(v) + h.Y_rv * abs(r)) * v
-    f_r = (-h.N_rr * abs(r) * r - h.N_r * r + h.N_vr * abs(v) * r
-           + (h.m_u - h.m_v) * u * v - h.m_23 * u * r)
-    return f_u, f_v, f_r
+#: One vessel's constants of :func:`derivative`: (m_u, m_v, m_r, X_uuu, X_uu, X_u, m_23, N_rr, N_r, N_vr,
+#: Y_v, Y_vv, Y_rv, V_c x, V_c y).
+HullConstants = tuple[float, ...]
 
 
-def derivative(state: State, Q_u: float, Q_r: float, t: float, hull: HullParams,
-               dist: Disturbance, cur: Current) -> State:
-    """Eqs. (P1)-(P2): time derivative of one vessel's state under held inputs Q(tau)."""
-    _, _, psi, u, v, r = state
-    c, s = math.cos(psi), math.sin(psi)
-    st, ct = math.sin(t), math.cos(t)
-    f_u, f_v, f_r = hydrodynamics(u, v, r, hull)
-    return (u * c - v * s + cur.vx, u * s + v * c + cur.vy, r,
-            (f_u + Q_u + dist.A_u * st) / hull.m_u,
-            (f_v + dist.A_v * ct) / hull.m_v,
-            (f_r + Q_r + dist.A_r * (st + ct)) / hull.m_r)
-
-
-def ground_velocity(state: State, cur: Current) -> tuple[float, float]:
-    """Eq. (P1): measured ground velocity R(psi)[u, v]^T + V_c."""
-    _, _, psi, u, v, _ = state
-    c, s = math.cos(psi), math.sin(psi)
-    return u * c - v * s + cur.vx, u * s + v * c + cur.vy
-
-
-def rk4_step(state: State, Q_u: float, Q_r: float, t: float, h: float, hull: HullParams,
-             dist: Disturbance, cur: Current) -> State:
-    """Classical RK4 of Eqs. (P1)-(P2) over [t, t + h] with Q(tau) held (spec §8 step 12)."""
-    return _rk4(state, Q_u, Q_r, h, _hull_constants(hull, dist, cur), _wave_phases(t, h))
-
-
-def _hull_constants(hull: HullParams, dist: Disturbance, cur: Current) -> tuple[float, ...]:
-    """The constants of one vessel's RK4 step, in the order _rk4 unpacks them."""
+def hull_constants(hull: HullParams, cur: Current) -> HullConstants:
+    """Eqs. (P1)-(P3): the constants of one vessel's :func:`derivative`, in the order of :data:`HullConstants`."""
     return (hull.m_u, hull.m_v, hull.m_r, hull.X_uuu, hull.X_uu, hull.X_u, hull.m_23, hull.N_rr,
-            hull.N_r, hull.N_vr, hull.Y_v, hull.Y_vv, hull.Y_rv, cur.vx, cur.vy, dist.A_u, dist.A_v,
-            dist.A_r)
+            hull.N_r, hull.N_vr, hull.Y_v, hull.Y_vv, hull.Y_rv, cur.vx, cur.vy)
 
 
-def _wave_phases(t: float, h: float) -> tuple[float, float, float, float, float, float]:
-    """sin and cos of the three RK4 stage times t, t + h/2, t + h (shared by every vessel)."""
+def derivative(c, s, u, v, r, w_u, w_v, w_r, k: HullConstants):  # noqa: ANN001, ANN201 - floats or arrays
+    """Eqs. (P1)-(P3), paper (1)/(2): time derivative (ẋ, ẏ, ψ̇, u̇, v̇, ṙ) of one vessel's state.
+
+    (P1) ẋ = u cos ψ − v sin ψ + V_cx, ẏ = u sin ψ + v cos ψ + V_cy, ψ̇ = r;
+    (P2) m_u u̇ = f_u + w_u, m_v v̇ = f_v + w_v, m_r ṙ = f_r + w_r, with w = Q(tau) + tau_w(t) the held
+    input plus the wave force of the stage time (w_v = tau_vw);
+    (P3) f_u = −X_uuu u³ − X_uu |u|u − X_u u + m_v v r + m_23 r², f_v = −m_u u r − (Y_v + Y_vv|v| + Y_rv|r|) v,
+    f_r = −N_rr |r|r − N_r r + N_vr |v| r + (m_u − m_v) u v − m_23 u r.
+    (c, s) = (cos ψ, sin ψ). Plain arithmetic and ``abs`` only: u, v, r (and c, s) may be numpy arrays.
+    """
+    mu, mv, mr, X3, X2, X1, m23, Nrr, Nr, Nvr, Yv, Yvv, Yrv, cx, cy = k
+    au = abs(u)
+    av = abs(v)
+    ar = abs(r)
+    return (u * c - v * s + cx,
+            u * s + v * c + cy,
+            r,
+            (-X3 * u * u * u - X2 * au * u - X1 * u + mv * v * r + m23 * r * r + w_u) / mu,
+            (-mu * u * r - (Yv + Yvv * av + Yrv * ar) * v + w_v) / mv,
+            (-Nrr * ar * r - Nr * r + Nvr * av * r + (mu - mv) * u * v - m23 * u * r + w_r) / mr)
+
+
+def true_accelerations(u, v, r, hull: HullParams):  # noqa: ANN001, ANN201 - floats or arrays
+    """Eq. (P3), §8.1 (metric M8): the unknown dynamics (f_u/m_u, f_v/m_v, f_r/m_r), by :func:`derivative` with w = 0."""
+    return derivative(1.0, 0.0, u, v, r, 0.0, 0.0, 0.0, hull_constants(hull, Current()))[3:]
+
+
+def ground_velocity(state: State, k: HullConstants) -> tuple[float, float]:
+    """Eq. (P1): measured ground velocity R(psi)[u, v]^T + V_c, by :func:`derivative` (k from :func:`hull_constants`)."""
+    _, _, psi, u, v, r = state
+    d = derivative(math.cos(psi), math.sin(psi), u, v, r, 0.0, 0.0, 0.0, k)
+    return d[0], d[1]
+
+
+def wave_phases(t: float, h: float) -> tuple[float, float, float, float, float, float]:
+    """Eq. (P3), §8: sin and cos of the three RK4 stage times t, t + h/2, t + h (shared by every vessel)."""
     th, t2 = t + 0.5 * h, t + h
     return (math.sin(t), math.cos(t), math.sin(th), math.cos(th), math.sin(t2), math.cos(t2))
 
 
-def _rk4(state: State, Q_u: float, Q_r: float, h: float, consts: tuple[float, ...],
-         phases: tuple[float, float, float, float, float, float]) -> State:
-    """RK4 of Eqs. (P1)-(P2) with the four stages inlined (the simulator's hottest loop)."""
+def rk4_step(state: State, Q_u: float, Q_r: float, h: float, k: HullConstants, dist: Disturbance,
+             phases: tuple[float, float, float, float, float, float]) -> State:
+    """Spec §8 step 12: classical RK4 of Eqs. (P1)-(P3) over [t, t + h] with Q(tau) held; phases = wave_phases(t, h).
+
+    tau_uw = A_u sin t, tau_vw = A_v cos t, tau_rw = A_r (sin t + cos t) at the stage times (§8).
+    """
     x, y, psi, u, v, r = state
-    mu, mv, mr, X3, X2, X1, m23, Nrr, Nr, Nvr, Yv, Yvv, Yrv, cx, cy, Au, Av, Ar = consts
+    Au = dist.A_u
+    Av = dist.A_v
+    Ar = dist.A_r
     s0, c0, s1, c1, s2, c2 = phases
     cos, sin = math.cos, math.sin
-    # wave forces at the three stage times
+    f = derivative
+    # held input plus the wave forces at the three stage times
     wu0, wv0, wr0 = Q_u + Au * s0, Av * c0, Q_r + Ar * (s0 + c0)
     wu1, wv1, wr1 = Q_u + Au * s1, Av * c1, Q_r + Ar * (s1 + c1)
     wu2, wv2, wr2 = Q_u + Au * s2, Av * c2, Q_r + Ar * (s2 + c2)
-    dmv = mu - mv
     hh = 0.5 * h
-
-    # stage 1 at (t, state)
-    c, s = cos(psi), sin(psi)
-    au, av, ar = abs(u), abs(v), abs(r)
-    k1x = u * c - v * s + cx
-    k1y = u * s + v * c + cy
-    k1p = r
-    k1u = (-X3 * u * u * u - X2 * au * u - X1 * u + mv * v * r + m23 * r * r + wu0) / mu
-    k1v = (-mu * u * r - (Yv + Yvv * av + Yrv * ar) * v + wv0) / mv
-    k1r = (-Nrr * ar * r - Nr * r + Nvr * av * r + dmv * u * v - m23 * u * r + wr0) / mr
-    # stage 2 at t + h/2
-    ps, uu, vv, rr = psi + hh * k1p, u + hh * k1u, v + hh * k1v, r + hh * k1r
-    c, s = cos(ps), sin(ps)
-    au, av, ar = abs(uu), abs(vv), abs(rr)
-    k2x = uu * c - vv * s + cx
-    k2y = uu * s + vv * c + cy
-    k2p = rr
-    k2u = (-X3 * uu * uu * uu - X2 * au * uu - X1 * uu + mv * vv * rr + m23 * rr * rr + wu1) / mu
-    k2v = (-mu * uu * rr - (Yv + Yvv * av + Yrv * ar) * vv + wv1) / mv
-    k2r = (-Nrr * ar * rr - Nr * rr + Nvr * av * rr + dmv * uu * vv - m23 * uu * rr + wr1) / mr
-    # stage 3 at t + h/2
-    ps, uu, vv, rr = psi + hh * k2p, u + hh * k2u, v + hh * k2v, r + hh * k2r
-    c, s = cos(ps), sin(ps)
-    au, av, ar = abs(uu), abs(vv), abs(rr)
-    k3x = uu * c - vv * s + cx
-    k3y = uu * s + vv * c + cy
-    k3p = rr
-    k3u = (-X3 * uu * uu * uu - X2 * au * uu - X1 * uu + mv * vv * rr + m23 * rr * rr + wu1) / mu
-    k3v = (-mu * uu * rr - (Yv + Yvv * av + Yrv * ar) * vv + wv1) / mv
-    k3r = (-Nrr * ar * rr - Nr * rr + Nvr * av * rr + dmv * uu * vv - m23 * uu * rr + wr1) / mr
-    # stage 4 at t + h
-    ps, uu, vv, rr = psi + h * k3p, u + h * k3u, v + h * k3v, r + h * k3r
-    c, s = cos(ps), sin(ps)
-    au, av, ar = abs(uu), abs(vv), abs(rr)
-    k4x = uu * c - vv * s + cx
-    k4y = uu * s + vv * c + cy
-    k4p = rr
-    k4u = (-X3 * uu * uu * uu - X2 * au * uu - X1 * uu + mv * vv * rr + m23 * rr * rr + wu2) / mu
-    k4v = (-mu * uu * rr - (Yv + Yvv * av + Yrv * ar) * vv + wv2) / mv
-    k4r = (-Nrr * ar * rr - Nr * rr + Nvr * av * rr + dmv * uu * vv - m23 * uu * rr + wr2) / mr
+    k1x, k1y, k1p, k1u, k1v, k1r = f(cos(psi), sin(psi), u, v, r, wu0, wv0, wr0, k)
+    ps = psi + hh * k1p
+    k2x, k2y, k2p, k2u, k2v, k2r = f(cos(ps), sin(ps), u + hh * k1u, v + hh * k1v, r + hh * k1r, wu1, wv1, wr1, k)
+    ps = psi + hh * k2p
+    k3x, k3y, k3p, k3u, k3v, k3r = f(cos(ps), sin(ps), u + hh * k2u, v + hh * k2v, r + hh * k2r, wu1, wv1, wr1, k)
+    ps = psi + h * k3p
+    k4x, k4y, k4p, k4u, k4v, k4r = f(cos(ps), sin(ps), u + h * k3u, v + h * k3v, r + h * k3r, wu2, wv2, wr2, k)
     h6 = h / 6.0
     return (x + h6 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x),
             y + h6 * (k1y + 2.0 * k2y + 2.0 * k3y + k4y),
@@ -188,7 +164,7 @@ class FleetPlant:
         self.dt_ctrl = float(dt_ctrl)
         self.dt_plant = float(dt_plant)
         self.n_sub = int(round(n_sub))
-        self._consts = tuple(_hull_constants(h, disturbance, current) for h in self.hulls)
+        self._consts = tuple(hull_constants(h, current) for h in self.hulls)
         self._initial: tuple[State, ...] = tuple(tuple(map(float, s)) for s in initial)  # type: ignore[misc]
         self.states: list[State] = list(self._initial)
         self.k = 0
@@ -209,7 +185,7 @@ class FleetPlant:
 
     def ground_velocities(self) -> list[tuple[float, float]]:
         """Eq. (P1): every vessel's ground velocity at the current state."""
-        return [ground_velocity(s, self.current) for s in self.states]
+        return [ground_velocity(s, k) for s, k in zip(self.states, self._consts)]
 
     def advance(self, Q_u: Sequence[float], Q_r: Sequence[float]) -> None:
         """Integrate [t_k, t_k + dt_ctrl] with n_sub RK4 steps, sub-step m starting at t_k + m dt_plant."""
@@ -217,12 +193,13 @@ class FleetPlant:
             raise ValueError(f"FleetPlant.advance: need {self.N} inputs per channel")
         t_k = self.k * self.dt_ctrl
         h = self.dt_plant
-        phases = [_wave_phases(t_k + m * h, h) for m in range(self.n_sub)]
+        phases = [wave_phases(t_k + m * h, h) for m in range(self.n_sub)]
         states = self.states
+        dist = self.disturbance
         for i, consts in enumerate(self._consts):
             s = states[i]
             qu, qr = float(Q_u[i]), float(Q_r[i])
             for ph in phases:
-                s = _rk4(s, qu, qr, h, consts, ph)
+                s = rk4_step(s, qu, qr, h, consts, dist, ph)
             states[i] = s
         self.k += 1

@@ -8,86 +8,75 @@ Lockstep (default) is a state machine driven only by callbacks and steady-clock 
 executor is never blocked): ``GRAPH`` (wait until every expected publisher and subscriber is
 visible) -> ``RECORDER`` (flow control: recorder progress >= k - RECORDER_WINDOW) -> publish step
 k -> ``INPUTS`` (wait for quantized_input k of every vessel) -> advance, k += 1 -> ``RECORDER``
-... -> DONE after state K. Realtime: ``GRAPH`` as in lockstep (and every state publisher matched:
+... -> state K -> ``DRAIN`` (with the recorder: wait until its progress is K, i.e. the bag holds every
+message of the run; the vessel nodes end on DONE, and a writer that ends takes its unsent samples
+with it) -> DONE. Realtime: ``GRAPH`` as in lockstep (and every state publisher matched:
 realtime data is VOLATILE, so a node or the recorder that is not there yet would miss step 0),
 then a wall-clock timer at dt_ctrl publishes step k and integrates with the latest input levels
 (zero until the first); late ticks are counted.
 
-Exit codes of :func:`main`: 0 done, 1 unexpected exception in a callback, 2 bad parameters or
-scenario, 3 FATAL (timeout, bad data, a FATAL event of another node), 130 interrupted.
+The node is a :class:`usv_runtime.node_runtime.RuntimeNode` and :func:`main` is
+:func:`usv_runtime.node_runtime.run_main`: exit codes (:class:`usv_core.protocol.ExitCode`) 0 done
+or stopped by SIGINT/SIGTERM, 1 unexpected exception in a callback, 2 bad parameters or scenario,
+3 FATAL (timeout, bad data, a FATAL event of another node).
 """
 
 from __future__ import annotations
 
+import functools
+import json
 import math
+import os
 import re
 import sys
 import time
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
-import rclpy
 import yaml
-from builtin_interfaces.msg import Time
 from nav_msgs.msg import Odometry, Path
-from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
-from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import String, UInt64
-from usv_formation_msgs.msg import (Contacts, FormationReference, Obstacles, QuantizedInput, RunEvent,
+from usv_formation_msgs.msg import (Contacts, FormationReference, GuidanceCommand, Obstacles, QuantizedInput, RunEvent,
                                     VesselState)
-from usv_guidance import ros_common as rc
-from usv_guidance.ros_common import ParameterError
+from usv_runtime import ros_common as rc
+from usv_core import protocol as proto
+from usv_core.protocol import ExitCode
+from usv_runtime.node_runtime import RuntimeNode, run_main, stamp
+from usv_runtime.ros_common import ParameterError
+from usv_runtime.secure import KEY_FILE_ENV, AuthMixin
+from usv_core.auth import AuthError, Verdict
+from usv_core.runs import other_run_nodes
+from usv_core.health import HEALTH_PREFIX, Liveness, TickDeadlines
 from visualization_msgs.msg import MarkerArray
 
 from . import fleet, viz
-from .scenario import Scenario, ScenarioError, load_scenario, scenario_to_dict
+from .failsafe import InputHold
+from usv_guidance.degradation import EdgeClasses
+from usv_core.comms import LinkModel, steps_floor
+from usv_core.scenario import CommsCfg, Scenario, ScenarioError, load_scenario, scenario_to_dict
 from .viz import yaw_quaternion  # noqa: F401 - shared with the display paths (and re-exported)
 
-NODE_NAME = "plant_node"
-#: Fully qualified name of the recorder node (docs/PROTOCOL.md).
-RECORDER_NODE = "/usvf_recorder"
-#: Exit codes.
-EXIT_OK, EXIT_ERROR, EXIT_PARAMS, EXIT_FATAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+NODE_NAME = proto.PLANT_NODE
+RECORDER_NODE = proto.RECORDER_NODE
 #: Period of the graph poll and of the timeout watchdog (steady clock), s.
 GRAPH_POLL_S = 0.1
-_SYSTEM_NODE = re.compile(r"^/usv\d+/(guidance|controller)_node$|^/plant_node$|^/usvf_recorder$")
+#: Period of the check for another run's nodes on the domain (steady clock), s.
+FLEET_CHECK_S = 0.25
+_SYSTEM_NODE = re.compile(r"(^|/)usv\d+/(guidance|controller)_node$|(^|/)plant_node$|(^|/)usvf_recorder$")
 
 # lockstep phases
-GRAPH, RECORDER, INPUTS, FINISHED = "graph", "recorder", "inputs", "finished"
+GRAPH, RECORDER, INPUTS, DRAIN, FINISHED = "graph", "recorder", "inputs", "drain", "finished"
 
 
-def _guarded(fn: Any) -> Any:
-    """A callback that never lets an exception escape (the EventsExecutor hangs on one raised in a
-    timer callback): the node logs the traceback and finishes with exit code 1."""
-    import functools
-    import traceback
-
-    @functools.wraps(fn)
-    def wrapper(self: PlantNode, *a: Any) -> None:
-        try:
-            fn(self, *a)
-        except Exception:  # noqa: BLE001 - reported, the node ends
-            text = f"unexpected exception in {fn.__name__}:\n{traceback.format_exc()}"
-            self.get_logger().fatal(text)
-            if self.exit_code is None:
-                try:
-                    self._event(RunEvent.FATAL, text.splitlines()[-1])
-                finally:
-                    self._finish(EXIT_ERROR, text)
-    return wrapper
-
-
-def guidance_fqn(i: int) -> str:
+def guidance_fqn(i: int, fleet_ns: str = proto.FLEET_NS) -> str:
     """Fully qualified name of vessel i's guidance node."""
-    return f"{rc.ns(i)}/guidance_node"
+    return proto.join(proto.ns(i, fleet_ns), proto.GUIDANCE_NODE)
 
 
-def controller_fqn(i: int) -> str:
+def controller_fqn(i: int, fleet_ns: str = proto.FLEET_NS) -> str:
     """Fully qualified name of vessel i's controller node."""
-    return f"{rc.ns(i)}/controller_node"
+    return proto.join(proto.ns(i, fleet_ns), proto.CONTROLLER_NODE)
 
 
 @dataclass
@@ -100,32 +89,41 @@ class Expectation:
 
 
 def expected_graph(sc: Scenario, *, plant: str = "/plant_node", recorder: bool = True,
-                   viz: bool = True) -> list[Expectation]:
+                   viz: bool = True, fleet_ns: str = proto.FLEET_NS) -> list[Expectation]:
     """Every expected endpoint of docs/PROTOCOL.md's topic table, by fully qualified node name.
 
+    ``fleet_ns``: the fleet's namespace (the plant's); every name but /clock is in it.
     ``viz``: the plant publishes /usv<i>/path and /usvf/markers (viz_rate > 0); their only
     expected subscriber is the recorder (a viewer such as foxglove_bridge is never waited for)."""
-    rec = {RECORDER_NODE} if recorder else set()
+    rec = {proto.join(fleet_ns, proto.RECORDER_NODE)} if recorder else set()
     N = sc.N
-    out = [Expectation(rc.CLOCK, {plant}, set(rec)), Expectation(rc.REFERENCE, {plant}, set(rec)), Expectation(rc.OBSTACLES, {plant}, set(rec)),
-           Expectation(rc.SCENARIO, {plant}, set(rec))]
+
+    def fleet(rel: str) -> str:
+        return proto.join(fleet_ns, rel)
+
+    def vessel(i: int, rel: str) -> str:
+        return proto.join(fleet_ns, proto.vessel_rel(i, rel))
+
+    out = [Expectation(proto.CLOCK, {plant}, set(rec)), Expectation(fleet(proto.REFERENCE_REL), {plant}, set(rec)),
+           Expectation(fleet(proto.OBSTACLES_REL), {plant}, set(rec)),
+           Expectation(fleet(proto.SCENARIO_REL), {plant}, set(rec))]
     for i in range(1, N + 1):
-        g, c = guidance_fqn(i), controller_fqn(i)
-        listeners = {guidance_fqn(j + 1) for j in range(N) if sc.graph.A[j][i - 1] > 0}
+        g, c = guidance_fqn(i, fleet_ns), controller_fqn(i, fleet_ns)
+        listeners = {guidance_fqn(j + 1, fleet_ns) for j in range(N) if sc.graph.A[j][i - 1] > 0}
         out += [
-            Expectation(rc.state_topic(i), {plant}, {g, c} | rec),
-            Expectation(rc.contacts_topic(i), {plant}, {g} | rec),
-            Expectation(rc.odom_topic(i), {plant}, set(rec)),
-            Expectation(rc.broadcast_topic(i), {g}, listeners | rec),
-            Expectation(rc.command_topic(i), {g}, {c} | rec),
-            Expectation(rc.input_topic(i), {c}, {plant} | rec),
-            Expectation(rc.diagnostics_topic(i), {c}, set(rec)),
+            Expectation(vessel(i, proto.STATE), {plant}, {g, c} | rec),
+            Expectation(vessel(i, proto.CONTACTS), {plant}, {g} | rec),
+            Expectation(vessel(i, proto.ODOM), {plant}, set(rec)),
+            Expectation(vessel(i, proto.BROADCAST), {g}, listeners | rec),
+            Expectation(vessel(i, proto.GUIDANCE_CMD), {g}, {c} | rec),
+            Expectation(vessel(i, proto.QUANTIZED_INPUT), {c}, {plant} | rec),
+            Expectation(vessel(i, proto.CONTROLLER_DIAG), {c}, set(rec)),
         ]
     if viz:
-        out += [Expectation(rc.path_topic(i), {plant}, set(rec)) for i in range(1, N + 1)]
-        out.append(Expectation(rc.MARKERS, {plant}, set(rec)))
+        out += [Expectation(vessel(i, proto.PATH), {plant}, set(rec)) for i in range(1, N + 1)]
+        out.append(Expectation(fleet(proto.MARKERS_REL), {plant}, set(rec)))
     if recorder:
-        out.append(Expectation(rc.RECORDER_PROGRESS, {RECORDER_NODE}, {plant}))
+        out.append(Expectation(fleet(proto.RECORDER_PROGRESS_REL), set(rec), {plant}))
     return out
 
 
@@ -140,20 +138,16 @@ def _fqn(namespace: str, name: str) -> str:
     return f"{namespace.rstrip('/')}/{name}"
 
 
-def stamp_of(k: int, dt_ns: int) -> Time:
-    """header.stamp of step k: t_k = k * dt_ctrl, in integer nanoseconds (never accumulated)."""
-    t = k * dt_ns
-    return Time(sec=t // 1_000_000_000, nanosec=t % 1_000_000_000)
-
-
-class PlantNode(Node):
+class PlantNode(AuthMixin, RuntimeNode):
     """The fleet plant of docs/PROTOCOL.md; ``exit_code`` is set (not None) when the node is done."""
 
     def __init__(self, **node_kwargs: Any) -> None:
+        """Node ``plant_node``; ``node_kwargs`` go to rclpy's Node (context, cli_args, parameter_overrides, ...)."""
         super().__init__(NODE_NAME, **node_kwargs)
-        self.exit_code: int | None = None
-        self.exit_reason: str = ""
-        self._declare()
+
+    def _configure(self) -> None:
+        """Declare and check the parameters, load the scenario, create publishers, subscriptions, timers."""
+        self._declare_parameters()
         try:
             self.scenario: Scenario = load_scenario(self.scenario_file)
         except ScenarioError as exc:
@@ -164,41 +158,57 @@ class PlantNode(Node):
         self.K = sc.sim.K
         self.dt = sc.sim.dt_ctrl
         self.dt_ns = round(sc.sim.dt_ctrl * 1e9)
+        self.guid_every = sc.sim.guid_every  #: contacts only at the guidance steps k % guid_every == 0
         self.plant = fleet.fleet_plant(sc)
         self.ref = fleet.reference_path(sc)
         self.offsets = [fleet.formation_offset(sc, i) for i in range(self.N)]
         self.obstacles = [tuple(map(float, o)) for o in sc.obstacles]
+        self.obstacle_v = fleet.obstacle_velocities(sc)  # §17 moving contacts (None: all fixed)
         self.rng = sc.sensing.range
         self.o = (sc.quant.o_u, sc.quant.o_r)
         self.fqn = self.get_fully_qualified_name()
-        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
 
         dq = rc.data_qos(self.mode)
         N = self.N
-        self.pub_clock = self.create_publisher(ClockMsg, rc.CLOCK, rc.clock_qos())
-        self.pub_ref = self.create_publisher(FormationReference, rc.REFERENCE, dq)
-        self.pub_obst = self.create_publisher(Obstacles, rc.OBSTACLES, rc.latched_qos())
-        self.pub_scen = self.create_publisher(String, rc.SCENARIO, rc.latched_qos())
-        self.pub_event = self.create_publisher(RunEvent, rc.EVENTS, rc.event_qos())
-        self.pub_state = [self.create_publisher(VesselState, rc.state_topic(i), dq) for i in range(1, N + 1)]
-        self.pub_contacts = [self.create_publisher(Contacts, rc.contacts_topic(i), dq) for i in range(1, N + 1)]
-        self.pub_odom = [self.create_publisher(Odometry, rc.odom_topic(i), dq) for i in range(1, N + 1)]
+        self.pub_clock = self.create_publisher(ClockMsg, proto.CLOCK, rc.clock_qos())
+        # names relative to the plant's namespace, the fleet's (docs/PROTOCOL.md); /clock is absolute
+        vrel = proto.vessel_rel
+        self.fleet_ns = self.get_namespace()
+        self.pub_ref = self.create_publisher(FormationReference, proto.REFERENCE_REL, dq)
+        self.pub_obst = self.create_publisher(Obstacles, proto.OBSTACLES_REL, rc.latched_qos())
+        self.pub_scen = self.create_publisher(String, proto.SCENARIO_REL, rc.latched_qos())
+        self.pub_event = self.create_publisher(RunEvent, proto.EVENTS_REL, rc.event_qos())
+        self.pub_state = [self.create_publisher(VesselState, vrel(i, proto.STATE), dq) for i in range(1, N + 1)]
+        self.pub_contacts = [self.create_publisher(Contacts, vrel(i, proto.CONTACTS), dq) for i in range(1, N + 1)]
+        self.pub_odom = [self.create_publisher(Odometry, vrel(i, proto.ODOM), dq) for i in range(1, N + 1)]
         # display topics at viz_rate Hz of sim time: built only on those steps, refilled in place
         self.viz_every = viz_period(self.viz_rate, self.dt)
         self.pub_path: list[Any] = []
         self.pub_markers: Any = None
         if self.viz_every:
-            self.pub_path = [self.create_publisher(Path, rc.path_topic(i), dq) for i in range(1, N + 1)]
-            self.pub_markers = self.create_publisher(MarkerArray, rc.MARKERS, dq)
+            self.pub_path = [self.create_publisher(Path, vrel(i, proto.PATH), dq) for i in range(1, N + 1)]
+            self.pub_markers = self.create_publisher(MarkerArray, proto.MARKERS_REL, dq)
             self.paths = [viz.PathBuffer(self.path_length) for _ in range(N)]
             self.markers = viz.FleetMarkers(sc)
-        self.subs = [self.create_subscription(QuantizedInput, rc.input_topic(i),
-                                              (lambda m, i=i: self._on_input(i, m)), dq)
+        #: §16.2 class of every vessel-to-vessel graph edge for the markers (a comms section only)
+        self.edge_classes: EdgeClasses | None = None
+        self.subs = [self.create_subscription(QuantizedInput, vrel(i, proto.QUANTIZED_INPUT),
+                                              self.guarded(functools.partial(self._on_input, i)), dq)
                      for i in range(1, N + 1)]
-        self.sub_events = self.create_subscription(RunEvent, rc.EVENTS, self._on_event, rc.event_qos())
+        self.sub_events = self.create_subscription(RunEvent, proto.EVENTS_REL, self.guarded(self._on_event),
+                                                   rc.event_qos())
+        # realtime health: deadlines tick to tick, liveness of every vessel node (its inputs, its commands)
+        self.deadlines = TickDeadlines(period=self.dt)
+        self.liveness = Liveness(stale_s=self.stale_periods * self.dt)
+        if self.mode == proto.REALTIME:
+            # raw: a liveness ping only (not deserialized, not authenticated: it is not used as data)
+            self.subs_cmd = [self.create_subscription(GuidanceCommand, vrel(i, proto.GUIDANCE_CMD),
+                                                      self.guarded(functools.partial(self._on_command_realtime, i)),
+                                                      dq, raw=True)
+                             for i in range(1, N + 1)]
         self.recorder_progress = -1
         if self.use_recorder:  # lockstep flow control; realtime: only part of the expected graph
-            self.sub_progress = self.create_subscription(UInt64, rc.RECORDER_PROGRESS, self._on_progress,
+            self.sub_progress = self.create_subscription(UInt64, proto.RECORDER_PROGRESS_REL, self.guarded(self._on_progress),
                                                          rc.event_qos())
 
         # per-step bookkeeping
@@ -207,6 +217,15 @@ class PlantNode(Node):
         self.n_inputs = 0
         self.levels: list[tuple[int, int]] = [(0, 0)] * N  # realtime: latest levels
         self.levels_o: list[tuple[float, float]] = [self.o] * N
+        # §16.1/§16.3: the link model (node faults) and the plant's input hold (zero levels for a silent vessel)
+        self.links = LinkModel(sc.comms, n=N, dt=self.dt) if sc.comms is not None else None
+        self.input_holds = [InputHold(self.links.cmd_lost_steps) for _ in range(N)] if self.links else []
+        if self.viz_every and self.links is not None:
+            self.edge_classes = EdgeClasses(self.links, self.markers.link_edges)
+        self.k_input = [-1] * N  # realtime: step at which each vessel's newest input arrived
+        #: realtime: zero levels after this many steps without an input (§16.3; default cmd_lost_after 1 s)
+        self.input_lost_steps = (self.links.cmd_lost_steps if self.links is not None
+                                 else steps_floor(CommsCfg().cmd_lost_after, self.dt))
         self.dropped = [0] * N
         self.t_wait = time.monotonic()
         self.t_start = time.monotonic()
@@ -216,59 +235,70 @@ class PlantNode(Node):
 
         # both modes begin with the expected graph (realtime: so that nobody misses step 0)
         self.phase = GRAPH
-        self.expectations = expected_graph(sc, plant=self.fqn, recorder=self.use_recorder, viz=self.viz_every > 0)
-        self._state_listeners = [len(next(e.subscribers for e in self.expectations if e.topic == rc.state_topic(i)))
-                                 for i in range(1, N + 1)]
+        self.expectations = expected_graph(sc, plant=self.fqn, recorder=self.use_recorder, viz=self.viz_every > 0,
+                                           fleet_ns=self.fleet_ns)
+        if self.mode == proto.REALTIME:  # the plant watches the commands for liveness
+            for e in self.expectations:
+                if e.topic.endswith("/guidance_cmd"):
+                    e.subscribers.add(self.fqn)
+        self._state_listeners = [len(next(e.subscribers for e in self.expectations
+                                          if e.topic == self.pub_state[i - 1].topic_name)) for i in range(1, N + 1)]
         self.graph_t0 = time.monotonic()
         self.graph_missing: list[str] = []
         self.graph_warned = False
-        self.timer = self.create_timer(GRAPH_POLL_S, self._on_watchdog, clock=self.steady)
+        self.timer = self.create_timer(GRAPH_POLL_S, self.guarded(self._on_watchdog), clock=self.steady)
+        self.fleet_timer = self.create_timer(FLEET_CHECK_S, self.guarded(self._on_fleet_check), clock=self.steady)
         self.get_logger().info(
             f"scenario {sc.name!r} ({self.scenario_file}): N = {N}, K = {self.K}, dt_ctrl = {self.dt} s, "
             f"mode {self.mode}, recorder {'on' if self.use_recorder else 'off'}")
 
     # ---- parameters ----------------------------------------------------------------------
-    def _param(self, name: str, type_name: str, default: Any, description: str, **rng: Any) -> Any:
-        desc = rc.descriptor(name, type_name, description, **rng)
-        try:
-            if default is None:
-                p = self.declare_parameter(name, rc._PY_TYPES[type_name], desc)
-            else:
-                p = self.declare_parameter(name, default, desc)
-        except ParameterException as exc:
-            raise ParameterError(f"{self.get_fully_qualified_name()}: parameter {name!r}: {exc}") from exc
-        if p.type_ == Parameter.Type.NOT_SET:
-            raise ParameterError(f"{self.get_fully_qualified_name()}: parameter {name!r} ({type_name}) is "
-                                 f"required: {description}")
-        return p.value
-
-    def _declare(self) -> None:
-        self.scenario_file: str = self._param(
-            "scenario_file", "string", None,
+    def _declare_parameters(self) -> None:
+        """The plant's node parameters (docs/PROTOCOL.md), each with unit, meaning and range."""
+        self.scenario_file: str = self.declare_param(
+            "scenario_file", "string",
             "scenario YAML file (written by `usvf params SCENARIO --out DIR` as DIR/scenario.yaml)")
         if not self.scenario_file:
             raise ParameterError(f"{self.get_fully_qualified_name()}: parameter 'scenario_file' is empty")
-        self.mode: str = self._param("mode", "string", rc.LOCKSTEP, f"one of {', '.join(rc.MODES)}")
-        if self.mode not in rc.MODES:
+        self.mode: str = self.declare_param("mode", "string", f"one of {', '.join(proto.MODES)}", proto.LOCKSTEP)
+        if self.mode not in proto.MODES:
             raise ParameterError(f"{self.get_fully_qualified_name()}: parameter 'mode' = {self.mode!r}: "
-                                 f"must be one of {', '.join(rc.MODES)}")
-        self.step_timeout: float = self._param(
-            "step_timeout", "double", 30.0, "s; lockstep: FATAL when an input of a step is missing this long",
+                                 f"must be one of {', '.join(proto.MODES)}")
+        self.step_timeout: float = self.declare_param(
+            "step_timeout", "double", "lockstep: FATAL when an input of a step is missing this long [s]", 30.0,
             lo=1e-3, hi=1e6)
-        self.odom_every: int = self._param("odom_every", "integer", 10,
-                                           "publish /usv<i>/odom every this many control steps (10 Hz at dt 0.01)", lo=1, hi=10**9)
-        self.use_recorder: bool = self._param(
-            "recorder", "bool", True, "lockstep: wait for the recorder (graph, flow control by its progress)")
-        self.graph_timeout: float = self._param(
-            "expected_graph_timeout", "double", 60.0,
-            "s; lockstep: FATAL when an expected publisher/subscriber is not visible this long", lo=1e-3, hi=1e6)
-        self.viz_rate: float = self._param(
-            "viz_rate", "double", 2.0,
-            "Hz of sim time of /usv<i>/path and /usvf/markers (0 = off): every round(1/(viz_rate*dt_ctrl)) "
-            "control steps", lo=0.0, hi=100.0)
-        self.path_length: int = self._param(
-            "path_length", "integer", viz.PATH_LENGTH, "poses kept in each /usv<i>/path (the latest)",
+        self.odom_every: int = self.declare_param(
+            "odom_every", "integer", "publish /usv<i>/odom every this many control steps (10 Hz at dt 0.01)", 10,
+            lo=1, hi=10**9)
+        self.use_recorder: bool = self.declare_param(
+            "recorder", "bool", "lockstep: wait for the recorder (graph, flow control by its progress)", True)
+        self.graph_timeout: float = self.declare_param(
+            "expected_graph_timeout", "double",
+            "FATAL when an expected publisher/subscriber is not visible this long [s]", 60.0, lo=1e-3, hi=1e6)
+        self.viz_rate: float = self.declare_param(
+            "viz_rate", "double",
+            "rate of /usv<i>/path and /usvf/markers in sim time (0 = off): every round(1/(viz_rate*dt_ctrl)) "
+            "control steps [Hz]", 2.0, lo=0.0, hi=100.0)
+        self.path_length: int = self.declare_param(
+            "path_length", "integer", "poses kept in each /usv<i>/path (the latest)", viz.PATH_LENGTH,
             lo=1, hi=1_000_000)
+        self.fleet_check: bool = self.declare_param(
+            "fleet_check", "bool", "FATAL when the graph shows a second node of one of this system's names "
+            "(another fleet on the domain); off for `usvf run --respawn`, where a restarted node shares its "
+            "name with its dead predecessor until DDS drops it (other runs' messages are still refused by run id)",
+            True)
+        self.stale_periods: int = self.declare_param(
+            "stale_periods", "integer", "realtime: a vessel node that publishes nothing for this many "
+            "control periods is reported stalled (RunEvent WARN; usvf run exits 5)", 50, lo=1, hi=10**6)
+        key_file: str = self.declare_param(
+            "auth_key_file", "string",
+            "run key file of `usvf run` (RUN_DIR/run.key): messages are sealed and checked; '' = none",
+            os.environ.get(KEY_FILE_ENV, ""))
+        self.replay_check = self.mode == proto.REALTIME  # lockstep: _on_input wants exactly step k
+        try:
+            self.setup_auth(key_file)
+        except AuthError as exc:
+            raise ParameterError(f"{self.get_fully_qualified_name()}: parameter 'auth_key_file': {exc}") from None
         # a range check by descriptor happens only for overrides: check the defaults' types too
         for name, val in (("step_timeout", self.step_timeout), ("expected_graph_timeout", self.graph_timeout)):
             if not (math.isfinite(val) and val > 0):
@@ -277,10 +307,40 @@ class PlantNode(Node):
             raise ParameterError(f"{self.get_fully_qualified_name()}: parameter 'viz_rate' = {self.viz_rate!r}: "
                                  f"must be in [0, 100] Hz (0 = off)")
 
+    # ---- other runs, unauthenticated messages --------------------------------------------------
+    def _another_run(self, what: str) -> None:
+        self.fatal(f"another run on domain {self.context.get_domain_id()} ({what}): this run's data would be "
+                   f"mixed with it; stop the other run or give this one its own --domain-id")
+
+    def _on_fleet_check(self) -> None:
+        """FATAL when the graph holds a second node of one of this system's names (a second fleet)."""
+        if self.exit_code is not None or not self.fleet_check:
+            return
+        others = other_run_nodes(self.get_node_names_and_namespaces(), self.N)
+        if others:
+            self._another_run("nodes " + ", ".join(others))
+
+    def on_rejected(self, topic: str, sender: str | int, k: int, verdict: Verdict, kind: str) -> None:
+        """Another run's message: FATAL; forged or replayed input: lockstep FATAL, realtime drop (WARN
+        once); forged event: dropped."""
+        if self.exit_code is not None:
+            return
+        if kind == "foreign":
+            self._another_run(f"{verdict.reason} on {topic} claiming sender {sender}")
+            return
+        text = f"unauthenticated {kind} message on {topic} claiming sender {sender} at step {k}: {verdict.reason}"
+        is_event = topic == self.sub_events.topic_name
+        if is_event or self.mode == proto.REALTIME:
+            if isinstance(sender, int) and 1 <= sender <= self.N and not is_event:
+                self.dropped[sender - 1] += 1
+            self.warn_once(topic, kind, "dropped " + text)
+            return
+        self.fatal(text, vessel_id=sender if isinstance(sender, int) and 1 <= sender <= self.N else 0)
+
     # ---- events ------------------------------------------------------------------------------
     def _event(self, level: int, text: str, *, vessel_id: int = 0, k: int | None = None) -> None:
         msg = RunEvent(level=level, node=self.fqn, vessel_id=vessel_id, k=self.k if k is None else k, text=text)
-        msg.header.stamp = stamp_of(self.k, self.dt_ns)
+        msg.header.stamp = stamp(self.k, self.dt_ns)
         self.pub_event.publish(msg)
 
     def fatal(self, text: str, *, vessel_id: int = 0, k: int | None = None) -> None:
@@ -289,26 +349,35 @@ class PlantNode(Node):
             return
         self.get_logger().fatal(text)
         self._event(RunEvent.FATAL, text, vessel_id=vessel_id, k=k)
-        self._finish(EXIT_FATAL, text)
+        self.finish(ExitCode.FATAL, text)
 
-    def _finish(self, code: int, reason: str) -> None:
+    def finish(self, code: int, reason: str, failure: Exception | None = None) -> None:
+        """The run is over for the plant: no more steps, no more timer."""
+        if self.exit_code is not None:
+            return
         self.phase = FINISHED
-        self.exit_code = code
-        self.exit_reason = reason
         self.timer.cancel()
+        super().finish(code, reason, failure)
 
-    @_guarded
+    def crash(self, fn_name: str, exc: Exception) -> None:
+        """An unexpected exception in a callback: a FATAL RunEvent naming it (the run ends), exit code 1."""
+        try:
+            self._event(RunEvent.FATAL, f"unexpected exception in {fn_name}: {type(exc).__name__}: {exc}")
+        finally:
+            super().crash(fn_name, exc)
+
     def _on_event(self, msg: RunEvent) -> None:
         if msg.level == RunEvent.FATAL and msg.node != self.fqn and self.exit_code is None:
             text = f"run aborted: FATAL from {msg.node} (vessel {msg.vessel_id}, k = {msg.k}): {msg.text}"
             self.get_logger().error(text)
-            self._finish(EXIT_FATAL, text)
+            self.finish(ExitCode.FATAL, text)
 
-    @_guarded
     def _on_progress(self, msg: UInt64) -> None:
         self.recorder_progress = max(self.recorder_progress, int(msg.data))
         if self.phase == RECORDER:
             self._try_publish()
+        elif self.phase == DRAIN and self.recorder_progress >= self.K:
+            self._done()
 
     # ---- graph --------------------------------------------------------------------------------
     def graph_status(self) -> tuple[list[str], list[str]]:
@@ -323,15 +392,15 @@ class PlantNode(Node):
                 for n in sorted(want - have):
                     missing.append(f"{kind} {n} on {ex.topic}")
                 for n in sorted(have - want):
-                    if _SYSTEM_NODE.match(n) and ex.topic != rc.CLOCK:  # use_sim_time nodes take /clock
+                    if _SYSTEM_NODE.match(n) and ex.topic != proto.CLOCK:  # use_sim_time nodes take /clock
                         extra.append(f"{kind} {n} on {ex.topic}")
         return missing, extra
 
     def _check_graph(self) -> None:
         missing, extra = self.graph_status()
-        if not missing and self.mode == rc.REALTIME:
+        if not missing and self.mode == proto.REALTIME:
             # realtime data is VOLATILE: the endpoints must be matched, not only visible
-            missing = [f"matched {self.fqn} on {rc.state_topic(i + 1)}: {n} of {want} subscribers"
+            missing = [f"matched {self.fqn} on {pub.topic_name}: {n} of {want} subscribers"
                        for i, (pub, want) in enumerate(zip(self.pub_state, self._state_listeners))
                        if (n := pub.get_subscription_count()) < want]
         self.graph_missing = missing
@@ -347,19 +416,21 @@ class PlantNode(Node):
             self.get_logger().warning("unexpected endpoints of system nodes: " + "; ".join(extra))
         self.get_logger().info(f"graph complete after {time.monotonic() - self.graph_t0:.2f} s; starting")
         self._publish_latched()
-        if self.mode == rc.REALTIME:
+        if self.mode == proto.REALTIME:
             self.timer.cancel()  # the graph poll (this callback's timer)
             self.phase = INPUTS
             self._publish_step()
             self.t_start = time.monotonic()
-            self.timer = self.create_timer(self.dt, self._on_tick, clock=self.steady)
+            self.deadlines.tick(self.t_start)
+            self.liveness.start([controller_fqn(i, self.fleet_ns) for i in range(1, self.N + 1)]
+                                + [guidance_fqn(i, self.fleet_ns) for i in range(1, self.N + 1)], self.t_start)
+            self.timer = self.create_timer(self.dt, self.guarded(self._on_tick), clock=self.steady)
             return
         self.phase = RECORDER
         self.t_start = time.monotonic()
         self._try_publish()
 
     # ---- lockstep --------------------------------------------------------------------------
-    @_guarded
     def _on_watchdog(self) -> None:
         if self.phase == GRAPH:
             self._check_graph()
@@ -367,22 +438,30 @@ class PlantNode(Node):
         waited = time.monotonic() - self.t_wait
         if waited <= self.step_timeout:
             return
-        if self.phase == INPUTS:
+        if self.phase == DRAIN:
+            behind = self.recorder_progress
+            self.fatal(f"step timeout: the recorder holds the run only up to step {behind} of {self.K} "
+                       f"{self.step_timeout:g} s after the last state ({RECORDER_NODE} did not record the end)")
+        elif self.phase == INPUTS:
             late = [i + 1 for i in range(self.N) if self.inputs[i] is None]
             self.fatal(f"step timeout: no quantized_input k = {self.k} after {self.step_timeout:g} s from vessel(s) "
                        f"{', '.join(map(str, late))} (" + ", ".join(f"controller_node of usv{i}" for i in late)
                        + " did not answer)", vessel_id=late[0] if len(late) == 1 else 0)
         elif self.phase == RECORDER:
             self.fatal(f"step timeout: recorder progress {self.recorder_progress} < k - window = "
-                       f"{self.k - rc.RECORDER_WINDOW} after {self.step_timeout:g} s ({RECORDER_NODE} did not answer)")
+                       f"{self.k - proto.RECORDER_WINDOW} after {self.step_timeout:g} s ({RECORDER_NODE} did not answer)")
 
     def _try_publish(self) -> None:
         """RECORDER phase: publish step k once the recorder is close enough behind."""
-        if self.use_recorder and self.recorder_progress < self.k - rc.RECORDER_WINDOW:
+        if self.use_recorder and self.recorder_progress < self.k - proto.RECORDER_WINDOW:
             return
         self._publish_step()
         if self.k == self.K:
-            self._done()
+            if self.use_recorder and self.recorder_progress < self.K:
+                self.phase = DRAIN  # DONE once the bag holds the whole run (_on_progress)
+                self.t_wait = time.monotonic()
+            else:
+                self._done()
             return
         self.phase = INPUTS
         self.t_wait = time.monotonic()
@@ -391,7 +470,7 @@ class PlantNode(Node):
         if not 1 <= msg.vessel_id <= self.N:
             return f"vessel_id {msg.vessel_id} outside 1..{self.N}"
         if msg.vessel_id != i:
-            return f"vessel_id {msg.vessel_id} on {rc.input_topic(i)}"
+            return f"vessel_id {msg.vessel_id} on {self.subs[i - 1].topic_name}"
         if not (math.isfinite(msg.o_u) and math.isfinite(msg.o_r) and msg.o_u > 0 and msg.o_r > 0):
             return f"non-finite or non-positive quantization step (o_u = {msg.o_u!r}, o_r = {msg.o_r!r})"
         Qu, Qr = msg.n_u * msg.o_u, msg.n_r * msg.o_r
@@ -399,9 +478,8 @@ class PlantNode(Node):
             return f"non-finite input Q = ({Qu!r}, {Qr!r})"
         return None
 
-    @_guarded
     def _on_input(self, i: int, msg: QuantizedInput) -> None:
-        if self.mode == rc.REALTIME:
+        if self.mode == proto.REALTIME:
             self._on_input_realtime(i, msg)
             return
         if self.phase == FINISHED:
@@ -411,7 +489,7 @@ class PlantNode(Node):
             why = f"k = {msg.k} while the plant is at step {self.k}" + ("" if self.phase == INPUTS else
                                                                         f" ({self.phase})")
         if why is not None:
-            self.fatal(f"bad quantized_input from {controller_fqn(i)} (vessel {i}) at step {self.k}: {why}",
+            self.fatal(f"bad quantized_input from {controller_fqn(i, self.fleet_ns)} (vessel {i}) at step {self.k}: {why}",
                        vessel_id=i)
             return
         if self.inputs[i - 1] is not None:
@@ -424,7 +502,13 @@ class PlantNode(Node):
 
     def _advance(self) -> None:
         ins = self.inputs
-        self.plant.advance([m.n_u * m.o_u for m in ins], [m.n_r * m.o_r for m in ins])  # type: ignore[union-attr]
+        if self.links is None:
+            self.plant.advance([m.n_u * m.o_u for m in ins], [m.n_r * m.o_r for m in ins])  # type: ignore[union-attr]
+        else:  # §16.3: an input of a stopped controller node is absent; the hold then zero levels
+            qs = [self.input_holds[i].input(self.k, None if self.links.node_down(i + 1, "controller", self.k)
+                                            else (m.n_u * m.o_u, m.n_r * m.o_r))[0]  # type: ignore[union-attr]
+                  for i, m in enumerate(ins)]
+            self.plant.advance([q[0] for q in qs], [q[1] for q in qs])
         self.k += 1
         self.inputs = [None] * self.N
         self.n_inputs = 0
@@ -436,42 +520,63 @@ class PlantNode(Node):
         wall = time.monotonic() - self.t_start
         rtf = self.K * self.dt / wall if wall > 0 else float("inf")
         text = f"done: K = {self.K} steps, t = {self.K * self.dt:g} s in {wall:.2f} s wall ({rtf:.2f}x real time)"
-        if self.mode == rc.REALTIME:
+        if self.mode == proto.REALTIME:
             info = (f"realtime: {self.missed} of {self.K} deadlines missed (worst lateness "
                     f"{1e3 * self.worst_late:.1f} ms); dropped inputs per vessel {self.dropped}")
             self.get_logger().info(info)
             self._event(RunEvent.INFO, info)
+            health = {"ticks": self.deadlines.ticks, "missed": self.deadlines.missed,
+                      "missed_fraction": self.deadlines.missed_fraction,
+                      "worst_late_ms": round(1e3 * self.deadlines.worst_late, 3),
+                      "p99_late_ms": round(1e3 * self.deadlines.late_quantile(0.99), 3),
+                      "stale_s": self.liveness.stale_s, "stalled": self.liveness.stalled_nodes()}
+            self._event(RunEvent.INFO, HEALTH_PREFIX + json.dumps(health, sort_keys=True))
         self.get_logger().info(text)
         self._event(RunEvent.DONE, text)
-        self._finish(EXIT_OK, text)
+        self.finish(ExitCode.OK, text)
 
     # ---- realtime --------------------------------------------------------------------------------
     def _on_input_realtime(self, i: int, msg: QuantizedInput) -> None:
+        self._seen(controller_fqn(i, self.fleet_ns))
         why = self._bad(i, msg)
         if why is not None:
             self.dropped[i - 1] += 1
             if self.dropped[i - 1] == 1:
-                self.get_logger().warning(f"dropped bad quantized_input from {controller_fqn(i)} (k = {msg.k}): "
+                self.get_logger().warning(f"dropped bad quantized_input from {controller_fqn(i, self.fleet_ns)} (k = {msg.k}): "
                                           f"{why} (logged once per sender)")
             return
         self.levels[i - 1] = (msg.n_u, msg.n_r)
         self.levels_o[i - 1] = (msg.o_u, msg.o_r)
+        self.k_input[i - 1] = self.k
 
-    @_guarded
     def _on_tick(self) -> None:
         if self.phase == FINISHED:
             return
-        due = self.t_start + (self.k + 1) * self.dt
-        late = time.monotonic() - due
-        if late > self.dt:
-            self.missed += 1
-        self.worst_late = max(self.worst_late, late)
+        now = time.monotonic()
+        self.deadlines.tick(now)  # lateness relative to the previous tick
+        self.missed, self.worst_late = self.deadlines.missed, self.deadlines.worst_late
+        for text in self.liveness.check(now):
+            self.get_logger().warning(text)
+            self._event(RunEvent.WARN, text)
         lv, lo = self.levels, self.levels_o
+        lost = self.input_lost_steps  # §16.3: zero levels for a vessel without input for more than cmd_lost_after
+        lv = [lv[i] if self.k_input[i] >= 0 and self.k - self.k_input[i] <= lost else (0, 0) for i in range(self.N)]
         self.plant.advance([lv[i][0] * lo[i][0] for i in range(self.N)], [lv[i][1] * lo[i][1] for i in range(self.N)])
         self.k += 1
         self._publish_step()
         if self.k >= self.K:
             self._done()
+
+    def _seen(self, node: str) -> None:
+        text = self.liveness.seen(node, time.monotonic())
+        if text is not None:
+            self.get_logger().info(text)
+            self._event(RunEvent.INFO, text)
+
+    def _on_command_realtime(self, i: int, msg: Any) -> None:
+        """Realtime liveness of guidance node i (its commands are not used here)."""
+        if self.phase != FINISHED:
+            self._seen(guidance_fqn(i, self.fleet_ns))
 
     # ---- publishing ----------------------------------------------------------------------------
     def _publish_latched(self) -> None:
@@ -481,7 +586,7 @@ class PlantNode(Node):
         sc = self.scenario
         ob = Obstacles(x=[o[0] for o in self.obstacles], y=[o[1] for o in self.obstacles],
                        ro_lo=float(sc.apf.Ro_lo), ro_hi=float(sc.apf.Ro_hi))
-        ob.header.stamp = stamp_of(0, self.dt_ns)
+        ob.header.stamp = stamp(0, self.dt_ns)
         ob.header.frame_id = "map"
         self.pub_obst.publish(ob)
         self.pub_scen.publish(String(data=yaml.safe_dump(scenario_to_dict(sc), sort_keys=False)))
@@ -506,7 +611,8 @@ class PlantNode(Node):
         self._m_clock = ClockMsg()
 
     def _publish_step(self) -> None:
-        """/clock t_k, /formation_reference k, per vessel state k and contacts k (none at k = K), odom."""
+        """/clock t_k, /formation_reference k, per vessel state k and contacts k (none at k = K; with
+        sim.dt_guid only at the guidance steps), odom."""
         if not hasattr(self, "_m_state"):
             self._messages()
         k = self.k
@@ -531,6 +637,8 @@ class PlantNode(Node):
         rng = self.rng
         odom = k % self.odom_every == 0
         in_range = fleet.in_range
+        vel = self.obstacle_v
+        obst_t = self.obstacles if vel is None else fleet.obstacle_positions(self.obstacles, vel, t)  # §17
         for i in range(N):
             x, y, psi, u, v, r = xs[i]
             st = self._m_state[i]
@@ -538,11 +646,18 @@ class PlantNode(Node):
             st.k, st.x, st.y, st.psi, st.u, st.v, st.r = k, x, y, psi, u, v, r
             st.x_dot, st.y_dot = vg[i]
             self.pub_state[i].publish(st)
-            if k == self.K:  # the final state closes the run: no step K is computed, so no contacts
+            if k == self.K or k % self.guid_every:  # contacts feed guidance: none at K, none between guidance steps
                 continue
             ids = [j + 1 for j in range(N) if j != i and in_range(x, y, [positions[j]], rng)]
-            obst = in_range(x, y, self.obstacles, rng)
             ct = self._m_contacts[i]
+            if vel is None:
+                obst = in_range(x, y, obst_t, rng)
+                ct.obstacle_vx = ct.obstacle_vy = [0.0] * len(obst)
+            else:
+                seen = fleet.in_range_index(x, y, obst_t, rng)
+                obst = [obst_t[b] for b in seen]
+                ct.obstacle_vx = [vel[b][0] for b in seen]
+                ct.obstacle_vy = [vel[b][1] for b in seen]
             ct.header.stamp.sec, ct.header.stamp.nanosec = sec, nsec
             ct.k = k
             ct.ids = ids
@@ -564,68 +679,33 @@ class PlantNode(Node):
                 tw.linear.x, tw.linear.y, tw.angular.z = u, v, r
                 self.pub_odom[i].publish(od)
         if self.viz_every and k % self.viz_every == 0:
-            self._publish_viz(sec, nsec, xs, (ref.x, ref.y, ref.x_dot, ref.y_dot), ref.slot_x, ref.slot_y)
+            classes = self.edge_classes.step(k) if self.edge_classes is not None else None
+            self._publish_viz(sec, nsec, xs, (ref.x, ref.y, ref.x_dot, ref.y_dot), ref.slot_x, ref.slot_y, obst_t,
+                              classes)
 
     def _publish_viz(self, sec: int, nsec: int, xs: Sequence[Sequence[float]], p0: Sequence[float],
-                     slot_x: Sequence[float], slot_y: Sequence[float]) -> None:
-        """Every /usv<i>/path (pose appended; published as assembled CDR bytes), then /usvf/markers."""
+                     slot_x: Sequence[float], slot_y: Sequence[float],
+                     obstacles: Sequence[Sequence[float]] | None = None,
+                     link_classes: Sequence[int] | None = None) -> None:
+        """Every /usv<i>/path (pose appended; published as assembled CDR bytes), then /usvf/markers (graph
+        edges coloured by ``link_classes``, usv_guidance.degradation.EdgeClasses)."""
         for i, path in enumerate(self.paths):
             s = xs[i]
             path.append(sec, nsec, s[0], s[1], s[2])
             self.pub_path[i].publish(path.serialized())
-        self.pub_markers.publish(self.markers.update(sec, nsec, xs, p0, list(zip(slot_x, slot_y))))
+        self.pub_markers.publish(self.markers.update(sec, nsec, xs, p0, list(zip(slot_x, slot_y)), obstacles,
+                                                     link_classes))
 
     def wait_acked(self, timeout_s: float = 5.0) -> bool:
         """Block until every reliable publisher's samples are acknowledged (before exiting)."""
-        return rc.wait_all_acked((self.pub_clock, self.pub_ref, self.pub_obst, self.pub_scen, self.pub_event,
-                                  *self.pub_state, *self.pub_contacts, *self.pub_odom, *self.pub_path,
-                                  *([self.pub_markers] if self.pub_markers is not None else [])), timeout_s)
-
-
-def spin_until_exit(executor: Any, nodes: Sequence[Any], *, context: Any = None, poll_s: float = 0.1,
-                    linger_s: float = 0.3) -> tuple[int, Any]:
-    """Spin until some node has a non-None ``exit_code`` (or the context is shut down).
-
-    Returns (exit code, the node that finished; None on shutdown). After the first node finishes
-    the executor is spun ``linger_s`` longer so that its last events go out.
-    """
-    while rclpy.ok(context=context):
-        for n in nodes:
-            if getattr(n, "exit_code", None) is not None:
-                t_end = time.monotonic() + linger_s
-                while rclpy.ok(context=context) and time.monotonic() < t_end:
-                    executor.spin_once(timeout_sec=max(0.0, min(poll_s, t_end - time.monotonic())))
-                return int(n.exit_code), n
-        executor.spin_once(timeout_sec=poll_s)
-    return EXIT_INTERRUPTED, None
+        return super().wait_acked(timeout_s)
 
 
 def main(args: Sequence[str] | None = None) -> int:
-    """Console script ``plant_node`` (``--ros-args --params-file plant.yaml -p mode:=...``)."""
-    rclpy.init(args=args if args is not None else sys.argv)
-    code = EXIT_FATAL
-    node: PlantNode | None = None
-    try:
-        try:
-            node = PlantNode(start_parameter_services=False)
-        except ParameterError as exc:
-            rclpy.logging.get_logger(NODE_NAME).fatal(str(exc))
-            return EXIT_PARAMS
-        from rclpy.experimental import EventsExecutor
-        ex = EventsExecutor()  # about a third of a SingleThreadedExecutor's CPU per message
-        ex.add_node(node)
-        code, _ = spin_until_exit(ex, [node])
-        if code == EXIT_OK:
-            node.wait_acked()
-        return code
-    except KeyboardInterrupt:
-        return EXIT_INTERRUPTED
-    except rclpy.executors.ExternalShutdownException:
-        return EXIT_INTERRUPTED
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    """Console script ``plant_node`` (``--ros-args --params-file plant.yaml -p mode:=...``).
+
+    After DONE the executor spins 0.3 s more so that the last events go out."""
+    return run_main(PlantNode, args, linger_sec=0.3)
 
 
 if __name__ == "__main__":

@@ -15,17 +15,22 @@ them at ``viz_rate`` Hz of sim time and publishes ``/usv<i>/path`` and ``/usvf/m
   ==================== ============================= =============================================
   obstacles            obstacle index b (0-based)    CYLINDER of radius Ro_lo (safety radius)
   obstacle_influence   b                             LINE_STRIP circle of radius Ro_hi
+  obstacle_tracks      b (moving contacts only)      LINE_STRIP of its straight track p_b(0) .. p_b(T) (§17)
   reference            0 / 1                         SPHERE at p_0 / ARROW along p0dot (virtual leader)
   slots                vessel i (1-based)            SPHERE at p_0 + p_id (the formation offsets)
   avoidance            2(i-1) / 2(i-1)+1             LINE_STRIP circles R_lo / R_hi around vessel i
   graph                listener (N+1) + speaker      ARROW from listener i to the vessel j it listens
-                                                     to (a_ij > 0); speaker 0 = virtual leader (a_i0 > 0)
+                                                     to (a_ij > 0); speaker 0 = virtual leader (a_i0 > 0);
+                                                     with a ``comms:`` section coloured by the link's
+                                                     §16.2 class at i: stale orange, lost magenta
   labels               vessel i; 0 = leader          TEXT_VIEW_FACING "usv<i>" / "p0"
   vessels              vessel i                      ARROW at the vessel's pose (yaw quaternion)
   ==================== ============================= =============================================
 
 Every marker is in frame ``map``, stamped with the sim time t_k of the update. Colours: one
-per vessel (:func:`vessel_color`), the virtual leader gold (:data:`LEADER_COLOR`), obstacles red.
+per vessel (:func:`vessel_color`), the virtual leader gold (:data:`LEADER_COLOR`), obstacles red; a graph
+edge the colour of whom it listens to while fresh, :data:`STALE_EDGE_COLOR` while stale and
+:data:`LOST_EDGE_COLOR` while lost (§16.2; the plant's ``usv_guidance.degradation.EdgeClasses``).
 """
 
 from __future__ import annotations
@@ -42,7 +47,7 @@ from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from . import fleet
-from .scenario import Scenario
+from usv_core.scenario import Scenario
 
 FRAME_ID = "map"
 #: Default length of a vessel's path: 150 s at 2 Hz.
@@ -52,6 +57,7 @@ CIRCLE_SEGMENTS = 48
 
 NS_OBSTACLES = "obstacles"
 NS_OBSTACLE_INFLUENCE = "obstacle_influence"
+NS_OBSTACLE_TRACKS = "obstacle_tracks"
 NS_REFERENCE = "reference"
 NS_SLOTS = "slots"
 NS_AVOIDANCE = "avoidance"
@@ -64,6 +70,9 @@ NAMESPACES = (NS_OBSTACLES, NS_OBSTACLE_INFLUENCE, NS_REFERENCE, NS_SLOTS, NS_AV
 #: Virtual leader p_0 (reference sphere and arrow, its label, the graph's leader edges).
 LEADER_COLOR = (1.0, 0.78, 0.0)
 OBSTACLE_COLOR = (0.80, 0.20, 0.15)
+#: §16.2: a graph edge whose newest usable broadcast is stale / lost (0 = fresh keeps the speaker's colour).
+STALE_EDGE_COLOR = (1.0, 0.60, 0.0)
+LOST_EDGE_COLOR = (1.0, 0.0, 1.0)
 #: Vessel colours (cycled for N > 10): Tableau 10 without its gold-like olive.
 _PALETTE = ((0.12, 0.47, 0.71), (1.0, 0.50, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16),
             (0.58, 0.40, 0.74), (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.50, 0.50, 0.50),
@@ -253,6 +262,14 @@ class FleetMarkers:
             m = mk(NS_OBSTACLE_INFLUENCE, b, Marker.LINE_STRIP, OBSTACLE_COLOR, 0.6, (LINE_WIDTH, 0.0, 0.0))
             m.pose.position.x, m.pose.position.y = float(ox), float(oy)
             m.points = ring_hi_o
+        # §17 moving contacts: their markers move with them (update), their straight tracks are drawn
+        self.obstacle_markers = [m for m in markers if m.ns in (NS_OBSTACLES, NS_OBSTACLE_INFLUENCE)]
+        self.moving = [b for b, (vx, vy) in enumerate(sc.obstacle_velocities()) if vx != 0.0 or vy != 0.0]
+        T = float(sc.sim.T)
+        for b in self.moving:
+            (ox, oy), (vx, vy) = sc.obstacles[b], sc.obstacle_velocities()[b]
+            m = mk(NS_OBSTACLE_TRACKS, b, Marker.LINE_STRIP, OBSTACLE_COLOR, 0.5, (LINE_WIDTH, 0.0, 0.0))
+            m.points = [Point(x=float(ox), y=float(oy)), Point(x=float(ox + vx * T), y=float(oy + vy * T))]
         self.ref_sphere = mk(NS_REFERENCE, 0, Marker.SPHERE, LEADER_COLOR, 1.0, (REFERENCE_DIAMETER,) * 3)
         self.ref_arrow = mk(NS_REFERENCE, 1, Marker.ARROW, LEADER_COLOR, 1.0, EDGE_SIZE)
         self.ref_arrow.points = [Point(), Point()]
@@ -269,11 +286,17 @@ class FleetMarkers:
             hi.points = ring_hi
             self.rings.append((lo, hi))
         self.edge_markers: list[tuple[int, int, Marker]] = []
+        #: per vessel-to-vessel edge (link_edges order): its marker and its colours fresh, stale, lost
+        self._link_markers: list[tuple[Marker, tuple[ColorRGBA, ColorRGBA, ColorRGBA]]] = []
         for li, sj in self.edges:
             rgb = LEADER_COLOR if sj == 0 else vessel_color(sj)  # the colour of whom it listens to
             m = mk(NS_GRAPH, graph_marker_id(N, li, sj), Marker.ARROW, rgb, 0.8, EDGE_SIZE)
             m.points = [Point(), Point()]
             self.edge_markers.append((li, sj, m))
+            if sj:
+                self._link_markers.append((m, (m.color, _rgba(STALE_EDGE_COLOR, 0.9), _rgba(LOST_EDGE_COLOR, 0.9))))
+        #: (receiver i, sender j) of every vessel-to-vessel graph edge: the order of update's ``link_classes``
+        self.link_edges = tuple((li, sj) for li, sj in self.edges if sj)
         self.ref_label = mk(NS_LABELS, 0, Marker.TEXT_VIEW_FACING, LEADER_COLOR, 1.0, (0.0, 0.0, LABEL_HEIGHT))
         self.ref_label.text = "p0"
         self.labels = []
@@ -285,9 +308,16 @@ class FleetMarkers:
         self.msg = MarkerArray(markers=markers)
 
     def update(self, sec: int, nanosec: int, states: Sequence[Sequence[float]], p0: Sequence[float],
-               slots: Sequence[Sequence[float]]) -> MarkerArray:
+               slots: Sequence[Sequence[float]], obstacles: Sequence[Sequence[float]] | None = None,
+               link_classes: Sequence[int] | None = None) -> MarkerArray:
         """Refill for time (sec, nanosec): ``states[i-1]`` = (x, y, psi, ...) of vessel i, ``p0`` = (x, y[, vx, vy])
-        of the virtual leader, ``slots[i-1]`` = (x, y) of p_0 + p_id. Returns the (same) MarkerArray."""
+        of the virtual leader, ``slots[i-1]`` = (x, y) of p_0 + p_id; ``obstacles[b]`` = (x, y) of every
+        obstacle at that time (§17; None: where they were built); ``link_classes``: the §16.2 class
+        (0 fresh, 1 stale, 2 lost) of every edge of :attr:`link_edges` (None: every edge fresh). Returns the
+        (same) MarkerArray."""
+        if link_classes is not None:
+            for (m, colors), c in zip(self._link_markers, link_classes, strict=True):
+                m.color = colors[c]
         st = self.header.stamp
         st.sec, st.nanosec = int(sec), int(nanosec)
         px, py = float(p0[0]), float(p0[1])
@@ -314,6 +344,11 @@ class FleetMarkers:
             vp.position.x, vp.position.y = x, y
             q = vp.orientation
             q.x, q.y, q.z, q.w = yaw_quaternion(psi)
+        if obstacles is not None and self.moving:
+            B = len(obstacles)
+            for b in self.moving:  # the safety cylinder [b] and the influence ring [B + b]
+                for m in (self.obstacle_markers[b], self.obstacle_markers[B + b]):
+                    m.pose.position.x, m.pose.position.y = float(obstacles[b][0]), float(obstacles[b][1])
         for li, sj, m in self.edge_markers:
             p, q_ = m.points
             p.x, p.y = float(states[li - 1][0]), float(states[li - 1][1])
