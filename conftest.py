@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 _ROOT = Path(__file__).resolve().parent
-for _pkg in ("usv_guidance", "usv_control", "usv_sim"):
+for _pkg in sorted(p.name for p in (_ROOT / "src").iterdir() if (p / "setup.py").is_file()):
     _p = str(_ROOT / "src" / _pkg)
     if _p not in sys.path:
         sys.path.insert(0, _p)
@@ -43,4 +43,5 @@ def ros_env(ros_domain: int) -> dict[str, str]:
     env = dict(os.environ)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env["ROS_DOMAIN_ID"] = str(ros_domain)
+    env.setdefault("USVF_DOMAIN_SPAN", "1")  # `usvf run` uses the test's domain or fails (usv_tools.domains)
     return env

@@ -21,7 +21,7 @@ PY="$VENV/bin/python"
 BUILD_ROOT="$ROOT/ros2_ws/build"
 LOG_DIR="$ROOT/ros2_ws/log"
 MSGS_SRC="$ROOT/src/usv_formation_msgs"
-MSGS_BUILD="$BUILD_ROOT/usv_formation_msgs"
+MSGS_BUILD="$ROOT/ros2_ws/build-venv/usv_formation_msgs"  # not build/: that is colcon's (ros2_ws/colcon_defaults.yaml)
 T0=$SECONDS
 
 log() { printf '[setup %3ds] %s\n' "$((SECONDS - T0))" "$*"; }
@@ -191,5 +191,22 @@ PYEOF
 else
     log "editable python packages up to date"
 fi
+
+# --- 5. the venv as a ROS 2 underlay ---------------------------------------------------------
+# .venv/setup.bash (and local_setup.bash, the file colcon chains into a workspace's
+# install/setup.bash) put the venv on AMENT_PREFIX_PATH, CMAKE_PREFIX_PATH and PATH, as
+# `source /opt/ros/jazzy/setup.bash` does for a ROS install: then `cd ros2_ws && colcon build
+# --symlink-install` builds ../src against the venv, and `source ros2_ws/install/setup.bash` alone
+# (a new shell) gives `ros2 run` / `ros2 launch` of the workspace's packages.
+for f in local_setup.bash local_setup.sh; do
+    sed "s#@VENV@#$VENV#g; s#@FILE@#$f#g" > "$VENV/$f.tmp" <<'SHEOF'
+# written by setup.sh: the venv @VENV@ as a ROS 2 underlay (like /opt/ros/jazzy/@FILE@)
+case ":${AMENT_PREFIX_PATH:-}:" in *":@VENV@:"*) ;; *) export AMENT_PREFIX_PATH="@VENV@${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}" ;; esac
+case ":${CMAKE_PREFIX_PATH:-}:" in *":@VENV@:"*) ;; *) export CMAKE_PREFIX_PATH="@VENV@${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_PATH}" ;; esac
+case ":${PATH:-}:" in *":@VENV@/bin:"*) ;; *) export PATH="@VENV@/bin${PATH:+:$PATH}" ;; esac
+SHEOF
+    mv "$VENV/$f.tmp" "$VENV/$f"
+done
+printf '# written by setup.sh\n. "%s/local_setup.bash"\n' "$VENV" > "$VENV/setup.bash"
 
 log "done: .venv ready (nothing to source; run ./test.sh)"

@@ -6,7 +6,7 @@ import copy
 
 import yaml
 
-from usv_sim.scenario import Scenario, resolve_scenario, scenario_from_dict
+from usv_core.scenario import Scenario, resolve_scenario, scenario_from_dict
 
 
 def default_raw() -> dict:

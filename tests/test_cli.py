@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 import yaml
+from usv_runtime.install import executable
 
-USVF = Path(sys.prefix) / "bin" / "usvf"
+USVF = executable("usv_tools", "usvf")
 
 REQUIRED_KEYS = ["formation_rms_ss", "formation_max_ss", "t_conv", "min_pair_distance", "min_pair",
                  "min_obstacle_distance", "quantization_max_fraction", "quantization_levels_u",
@@ -35,11 +34,16 @@ def test_validate_ok_and_errors(tmp_path):
     r = usvf("validate", "paper", "--set", "apf.R_lo=9.0")
     assert r.returncode == 2 and "apf.R_lo" in r.stderr and "R_hi" in r.stderr
     bad = tmp_path / "bad.yaml"
-    raw = yaml.safe_load((Path(__file__).parents[1] / "src/usv_sim/usv_sim/scenarios/default.yaml").read_text())
+    raw = yaml.safe_load((Path(__file__).parents[1] / "src/usv_core/usv_core/scenarios/default.yaml").read_text())
     raw["quant"]["o_u"] = -0.1
     bad.write_text(yaml.safe_dump(raw))
     r = usvf("validate", str(bad))
     assert r.returncode == 2 and "quant.o_u" in r.stderr and "> 0" in r.stderr
+    # the laws' own conditions are validated up front (before: OK here, then a traceback in `usvf sim`)
+    r = usvf("validate", "default", "--set", "apf.eps_b=0")
+    assert r.returncode == 2 and "apf.eps_b" in r.stderr and "clamp" in r.stderr, r.stdout + r.stderr
+    r = usvf("validate", "default", "--set", "apf.Ro_lo=9.995")
+    assert r.returncode == 2 and "apf.Ro_lo" in r.stderr and "rho_min" in r.stderr, r.stdout + r.stderr
     r = usvf("validate", "no-such-scenario")
     assert r.returncode == 2 and "default" in r.stderr
 
@@ -83,9 +87,9 @@ def test_params_files_load_into_ros_nodes(tmp_path, ros_domain):
 
     from usv_control.smc import ControllerParams
     from usv_guidance.guidance import GuidanceParams
-    from usv_guidance.paramcodec import decode, parameter_types
+    from usv_core.paramcodec import decode, parameter_types
     from usv_sim import fleet
-    from usv_sim.scenario import load_scenario
+    from usv_core.scenario import load_scenario
 
     r = usvf("params", "default", "--out", str(tmp_path))
     assert r.returncode == 0, r.stderr
@@ -111,7 +115,7 @@ def test_params_files_load_into_ros_nodes(tmp_path, ros_domain):
 
 def test_ablation_table_machinery(tmp_path):
     """Two lines of spec §13.3 on a short run: table written with ours beside the spec's figures."""
-    from usv_sim.ablation import ABLATIONS, run_ablation
+    from usv_tools.ablation import ABLATIONS, run_ablation
     import io
     lines = [ABLATIONS[0], ABLATIONS[1]]
     table = run_ablation("default", tmp_path, jobs=2, extra=("sim.T=3.0", "metrics.ss_window=3.0"),

@@ -7,8 +7,8 @@ import pytest
 
 from fleets import chain3, fleet7
 from usv_sim.batch import simulate
-from usv_sim.metrics import MetricsConfig, compute_metrics
-from usv_sim.scenario import load_scenario
+from usv_tools.metrics import MetricsConfig, compute_metrics
+from usv_core.scenario import load_scenario
 
 
 def run(sc):

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
 
 from rclpy.serialization import deserialize_message, serialize_message
 from usv_formation_msgs.msg import VesselState
+from usv_runtime.install import package_prefix, share_file
 
 FIELDS = {
     "vessel_id": 3,
@@ -61,6 +60,6 @@ def test_vessel_state_field_types() -> None:
 
 
 def test_ament_index_marker_in_prefix() -> None:
-    prefix = Path(sys.prefix)
+    prefix = package_prefix("usv_formation_msgs")  # the ament index names it (venv or colcon install)
     assert (prefix / "share/ament_index/resource_index/packages/usv_formation_msgs").is_file()
-    assert (prefix / "share/usv_formation_msgs/msg/VesselState.msg").is_file()
+    assert share_file("usv_formation_msgs", "msg", "VesselState.msg").is_file()

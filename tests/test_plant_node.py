@@ -18,15 +18,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from system_runs import run_in_process  # noqa: E402
 from usv_formation_msgs.msg import QuantizedInput  # noqa: E402
-from usv_guidance import ros_common as rc  # noqa: E402
+from usv_runtime import ros_common as rc  # noqa: E402
+from usv_core import protocol as proto  # noqa: E402
 
-from usv_sim import fleet  # noqa: E402
-from usv_sim.params import write_params  # noqa: E402
-from usv_sim.plant_node import (RECORDER_NODE, expected_graph, stamp_of,  # noqa: E402
+from usv_tools.params import write_params  # noqa: E402
+from usv_runtime.node_runtime import stamp as stamp_of  # noqa: E402
+from usv_sim.plant_node import (RECORDER_NODE, expected_graph,  # noqa: E402
                                 yaw_quaternion)
-from usv_sim.scenario import load_scenario  # noqa: E402
+from usv_core.scenario import load_scenario  # noqa: E402
+from usv_runtime.install import executable  # noqa: E402
 
-VENV_BIN = Path(sys.executable).parent
 SHORT = ["sim.T=0.5", "metrics.ss_window=0.5"]
 
 
@@ -64,7 +65,7 @@ def test_stamp_and_quaternion():
 
 
 def _plant(args: list[str], env: dict[str, str]) -> subprocess.CompletedProcess:
-    return subprocess.run([str(VENV_BIN / "plant_node"), "--ros-args", *args], env=env, capture_output=True,
+    return subprocess.run([str(executable("usv_sim", "plant_node")), "--ros-args", *args], env=env, capture_output=True,
                           text=True, timeout=60)
 
 
@@ -94,14 +95,38 @@ def test_plant_rejects_missing_or_invalid_parameters(tmp_path, short_params, ros
         assert needle in r.stdout + r.stderr, (args, r.stdout + r.stderr)
 
 
-def test_contacts_are_what_batch_passes():
-    """The plant's per-point filter equals fleet.in_range on the whole list (order and content)."""
-    import random
-    rnd = random.Random(3)
-    for rng in (None, 0.0, 5.0, 20.0):
-        pts = [(rnd.uniform(-20, 20), rnd.uniform(-20, 20)) for _ in range(30)]
-        got = [p for p in pts if fleet.in_range(1.0, -2.0, [p], rng)]
-        assert got == fleet.in_range(1.0, -2.0, pts, rng)
+def test_plant_filters_contacts_by_sensing_range(tmp_path, ros_domain):
+    """sensing.range = 9 m: the contacts the running plant publishes are exactly the vessels and
+    obstacles within 9 m of the published state (distances computed here from the states), the
+    filter both keeps and drops contacts during the run, and the run equals usv_sim.batch bitwise."""
+    import numpy as np
+
+    from usv_sim.batch import simulate
+    rng = 9.0
+    sc = load_scenario("default", ["sim.T=4.0", "metrics.ss_window=1.0", f"sensing.range={rng}",
+                                   "obstacles=[[12.0, 1.0], [40.0, -3.0]]"])
+    write_params(sc, tmp_path)
+    res = run_in_process(tmp_path, ros_domain)
+    assert res["code"] == 0, res["reason"]
+    K, N = sc.sim.K, sc.N
+    X = np.array([[res["states"][(i + 1, k)] for i in range(N)] for k in range(K + 1)])
+    assert np.array_equal(X, simulate(sc).X)  # the guidance saw what the batch simulator passes
+    kept = dropped = kept_obst = dropped_obst = 0
+    for k in range(K):
+        for i in range(N):
+            ids, cx, cy, ox, oy = res["contacts"][(i + 1, k)]
+            d = np.hypot(X[k, :, 0] - X[k, i, 0], X[k, :, 1] - X[k, i, 1])
+            want = [j + 1 for j in range(N) if j != i and d[j] <= rng]
+            assert list(ids) == want, (k, i + 1)
+            assert list(cx) == [X[k, j - 1, 0] for j in ids] and list(cy) == [X[k, j - 1, 1] for j in ids]
+            do = [math.hypot(o[0] - X[k, i, 0], o[1] - X[k, i, 1]) for o in sc.obstacles]
+            want_o = [tuple(o) for o, dd in zip(sc.obstacles, do) if dd <= rng]
+            assert list(zip(ox, oy)) == want_o, (k, i + 1)
+            kept += len(ids)
+            dropped += N - 1 - len(ids)
+            kept_obst += len(want_o)
+            dropped_obst += len(sc.obstacles) - len(want_o)
+    assert kept and dropped and kept_obst and dropped_obst, (kept, dropped, kept_obst, dropped_obst)
 
 
 def test_graph_timeout_names_the_missing_nodes(short_params, ros_domain):
@@ -132,7 +157,7 @@ def test_bad_input_is_fatal_naming_sender_and_step(short_params, ros_domain):
         # usv3's controller answered k = 0..3 and left: the plant waits at k = 4 for vessel 3
         if sent or nodes["/plant_node"].k != 4:
             return
-        pub = probe.create_publisher(QuantizedInput, rc.input_topic(3), rc.data_qos(rc.LOCKSTEP))
+        pub = probe.create_publisher(QuantizedInput, proto.input_topic(3), rc.data_qos(proto.LOCKSTEP))
         m = QuantizedInput(vessel_id=3, k=4, n_u=1, n_r=-1, o_u=math.nan, o_r=0.5)
         m.header.stamp.sec, m.header.stamp.nanosec = 0, 40_000_000
         pub.publish(m)

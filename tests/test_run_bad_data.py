@@ -25,14 +25,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from rclpy.duration import Duration  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
-from system_runs import Probe, children, usvf  # noqa: E402
+from system_runs import Probe, children, sealed, usvf  # noqa: E402
 from usv_formation_msgs.msg import (ControllerDiagnostics, GuidanceCommand, NeighborBroadcast,  # noqa: E402
                                     QuantizedInput, RunEvent, VesselState)
-from usv_guidance import ros_common as rc  # noqa: E402
-from usv_guidance.node_runtime import set_stamp  # noqa: E402
+from usv_runtime import ros_common as rc  # noqa: E402
+from usv_core import protocol as proto  # noqa: E402
+from usv_runtime.node_runtime import set_stamp  # noqa: E402
 
-from usv_sim import bag, fleet  # noqa: E402
-from usv_sim.scenario import load_scenario  # noqa: E402
+from usv_tools import bag, rundecode
+from usv_sim import fleet  # noqa: E402
+from usv_core.scenario import load_scenario  # noqa: E402
 
 LOCKSTEP_SHORT = ["sim.T=20.0", "metrics.ss_window=20.0"]
 REALTIME_SHORT = ["sim.T=6.0", "metrics.ss_window=6.0"]
@@ -54,7 +56,7 @@ def _clock_k(probe: Probe, dt_ns: int) -> list[int]:
     def on_clock(m: Clock) -> None:
         k[0] = max(k[0], round((m.clock.sec * 1_000_000_000 + m.clock.nanosec) / dt_ns))
 
-    probe.node.create_subscription(Clock, rc.CLOCK, on_clock, rc.clock_qos())
+    probe.node.create_subscription(Clock, proto.CLOCK, on_clock, rc.clock_qos())
     return k
 
 
@@ -83,7 +85,9 @@ def test_lockstep_bad_broadcast_ends_the_run_naming_sender_and_step(case, isolat
     try:
         probe = Probe(ros_domain, "test_bad_data_probe")
         k_now = _clock_k(probe, dt_ns)
-        pub = probe.node.create_publisher(NeighborBroadcast, rc.broadcast_topic(4), rc.data_qos(rc.LOCKSTEP))
+        # bad data from a sender that holds the run's key (authentication passes, validation does not)
+        pub = sealed(probe.node.create_publisher(NeighborBroadcast, proto.broadcast_topic(4),
+                                                 rc.data_qos(proto.LOCKSTEP)), out)
         # stepping, and the bad broadcast will reach /usv2/guidance_node and the recorder
         probe.spin_until(lambda: k_now[0] >= 20 and pub.get_subscription_count() >= 2, 120.0, proc)
         k = k_now[0]
@@ -118,12 +122,12 @@ def test_lockstep_bad_broadcast_ends_the_run_naming_sender_and_step(case, isolat
     n = sum(1 for _ in reader.messages())
     assert n > 0 and reader.lost == ()
     assert f"message_count: {n}" in (out / "bag" / "metadata.yaml").read_text()
-    bcs = [reader.decode(t, d) for _, t, _, d in reader.messages([rc.broadcast_topic(4)])]
+    bcs = [reader.decode(t, d) for _, t, _, d in reader.messages([proto.broadcast_topic(4)])]
     assert any(b.vessel_id == sender and b.k == k and (math.isnan(b.x) if case == "nan_x" else b.x == 10.0)
                for b in bcs)
-    events = [reader.decode(t, d) for _, t, _, d in reader.messages([rc.EVENTS])]
+    events = [reader.decode(t, d) for _, t, _, d in reader.messages([proto.EVENTS])]
     assert [(e.node, e.k) for e in events if e.level == RunEvent.FATAL] == [("/usv2/guidance_node", k)]
-    run = bag.decode_run(out / "bag")  # state 0 of every vessel is in (else it raises)
+    run = rundecode.decode_run(out / "bag")  # state 0 of every vessel is in (else it raises)
     # steps complete for every vessel: as many as had arrived (a recorder that matched a
     # vessel host late gets its history only after the FATAL had ended the run)
     assert not run.done and 0 <= run.k_last < sc.sim.K
@@ -152,15 +156,15 @@ def test_realtime_run_drops_bad_data_counts_and_logs_it_once(tmp_path, ros_env, 
     hand = fleet.guidance_params(sc, 3).neighbor_hand
     out = tmp_path / "run"
     proc = usvf(["run", "default", *_sets(REALTIME_SHORT), "--out", str(out), "--no-figures",
-                 "--isolation", "single", "--mode", "realtime"], ros_env)
+                 "--isolation", "single", "--mode", "realtime", "--max-missed-fraction", "1", "--stale", "100000"], ros_env)
     probe = None
     sent_k: list[int] = []
     try:
         probe = Probe(ros_domain, "test_bad_data_probe")
         k_now = _clock_k(probe, dt_ns)
-        q = rc.data_qos(rc.REALTIME)
-        pub_state = probe.node.create_publisher(VesselState, rc.state_topic(3), q)
-        pub_bc = probe.node.create_publisher(NeighborBroadcast, rc.broadcast_topic(4), q)
+        q = rc.data_qos(proto.REALTIME)
+        pub_state = sealed(probe.node.create_publisher(VesselState, proto.state_topic(3), q), out)
+        pub_bc = sealed(probe.node.create_publisher(NeighborBroadcast, proto.broadcast_topic(4), q), out)
         # volatile: publish only once guidance 3, controller 3, guidance 2 and the recorder listen
         probe.spin_until(lambda: k_now[0] >= 100 and pub_state.get_subscription_count() >= 3
                          and pub_bc.get_subscription_count() >= 2, 120.0, proc)
@@ -189,7 +193,7 @@ def test_realtime_run_drops_bad_data_counts_and_logs_it_once(tmp_path, ros_env, 
     summary = json.loads((out / "run.json").read_text())
     assert summary["exit_code"] == 0 and summary["steps_done"] == sc.sim.K
     # the realtime bag decodes to a record of all K steps (skipped steps filled, not truncated)
-    run = bag.decode_run(out / "bag")
+    run = rundecode.decode_run(out / "bag")
     assert run.k_last == sc.sim.K and not run.truncated
     assert np.isfinite(run.record.X).all() and np.isfinite(run.record.u_d).all()
 

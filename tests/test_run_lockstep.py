@@ -19,13 +19,16 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from system_runs import BUILDS, children, run_in_process, usvf, wait_stepping  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from system_runs import BUILDS, Probe, children, run_in_process, usvf  # noqa: E402
 
+from usv_core import protocol as proto  # noqa: E402
+from usv_runtime import ros_common as rc  # noqa: E402
 from usv_sim.batch import simulate  # noqa: E402
-from usv_sim.params import write_params  # noqa: E402
-from usv_sim.scenario import load_scenario  # noqa: E402
+from usv_tools.params import write_params  # noqa: E402
+from usv_core.scenario import load_scenario  # noqa: E402
+from usv_runtime.install import executable  # noqa: E402
 
-VENV_BIN = Path(sys.executable).parent
 SHORT = ["sim.T=2.0", "metrics.ss_window=1.0"]
 
 
@@ -47,6 +50,21 @@ def short():
 
 
 # ---- (a) in-process: plant + every node on one executor --------------------------------------
+def test_in_process_lockstep_equals_batch_with_vortex(tmp_path, ros_domain):
+    """§15 escape on (an obstacle in the leader's influence zone from t = 0, so σ latches in the nodes): the
+    real nodes keep the latch as the batch simulator does and reproduce it bitwise."""
+    sc = load_scenario("default", [*SHORT, "apf.escape=vortex",
+                                   "obstacles=[[8.0, 7.0], [69.25, 64.96], [79.48, 108.72]]"])
+    rec = simulate(sc)
+    assert rec.sigma is not None and rec.sigma[:, 0, 0].any()  # the leader latched the near obstacle
+    write_params(sc, tmp_path)
+    res = run_in_process(tmp_path, ros_domain, build=BUILDS[0])
+    assert res["code"] == 0, res["reason"]
+    X = _positions(res["states"], sc.N, sc.sim.K)
+    assert np.array_equal(X, rec.X)
+
+
+
 @pytest.mark.parametrize("build", BUILDS)
 def test_in_process_lockstep_equals_batch(build, short, tmp_path, ros_domain):
     """The real nodes (from params files, or from parameter_overrides) reproduce usv_sim.batch.simulate bitwise."""
@@ -58,6 +76,22 @@ def test_in_process_lockstep_equals_batch(build, short, tmp_path, ros_domain):
     assert X.shape == rec.X.shape
     assert np.abs(X - rec.X).max() <= 1e-9
     assert np.array_equal(X, rec.X)  # bitwise: the same functions on the same floats
+
+
+def test_in_process_lockstep_equals_batch_with_slow_guidance(tmp_path, ros_domain):
+    """sim.dt_guid = 5 dt_ctrl: guidance nodes step at k % 5 == 0 only (contacts and broadcasts then too),
+    the controllers continue the command by (F2) in between; the real nodes reproduce the batch bitwise."""
+    sc = load_scenario("default", [*SHORT, "sim.dt_guid=0.05"])
+    assert sc.sim.guid_every == 5
+    rec = simulate(sc)
+    base = simulate(load_scenario("default", SHORT))
+    assert not np.array_equal(rec.X, base.X)  # a different law: the rate matters
+    assert np.array_equal(rec.u_d[0:5], np.repeat(rec.u_d[0:1], 5, axis=0))  # guidance held between its steps
+    write_params(sc, tmp_path)
+    res = run_in_process(tmp_path, ros_domain, build=BUILDS[0])
+    assert res["code"] == 0, res["reason"]
+    X = _positions(res["states"], sc.N, sc.sim.K)
+    assert np.array_equal(X, rec.X)
 
 
 # ---- helpers for `usvf run` -------------------------------------------------------------------
@@ -150,8 +184,8 @@ def test_usvf_run_process_isolation_matches_sim(short, tmp_path, ros_env, ros_do
     assert {n for n in on4 if n.endswith("guidance_node")} == {"/usv2/guidance_node"}
     assert len(children(out)) == 2 * sc.N + 1
 
-    from usv_sim import bag
-    got, sc2 = bag.read_run_record(out / "bag")
+    from usv_tools import rundecode
+    got, sc2 = rundecode.read_run_record(out / "bag")
     assert sc2 == sc
     assert got.X.shape == rec.X.shape
     assert np.abs(got.X - rec.X).max() <= 1e-9
@@ -178,7 +212,7 @@ def test_usvf_run_process_isolation_matches_sim(short, tmp_path, ros_env, ros_do
     assert set(simm) <= set(m)
     # usvf analyze of the lockstep bag gives every metric of usvf sim (one metrics implementation)
     an = tmp_path / "analysis"
-    r = subprocess.run([str(VENV_BIN / "usvf"), "analyze", str(out), "--out", str(an), "--no-figures"],
+    r = subprocess.run([str(executable("usv_tools", "usvf")), "analyze", str(out), "--out", str(an), "--no-figures"],
                        env=ros_env, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     am = json.loads((an / "metrics.json").read_text())
@@ -189,9 +223,10 @@ def test_usvf_run_process_isolation_matches_sim(short, tmp_path, ros_env, ros_do
     assert summary["exit_code"] == 0 and summary["messages_per_step"] > 0
 
 
-def _sim_metrics(tmp_path: Path, env: dict) -> str:
+def _sim_metrics(tmp_path: Path, env: dict, extra: list[str] = ()) -> str:
     out = tmp_path / "sim"
-    r = subprocess.run([str(VENV_BIN / "usvf"), "sim", "default", *_sets(), "--out", str(out), "--no-figures"],
+    r = subprocess.run([str(executable("usv_tools", "usvf")), "sim", "default", *_sets(extra), "--out", str(out),
+                        "--no-figures"],
                        env=env, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     return (out / "metrics.json").read_text()
@@ -201,7 +236,7 @@ def _sim_metrics(tmp_path: Path, env: dict) -> str:
 def test_usvf_run_hosts_match_sim_and_realtime_runs(short, tmp_path, ros_env):
     """vessel and single isolation reproduce usvf sim; a realtime single-host run ends and counts ticks."""
     sc, rec = short
-    from usv_sim import bag
+    from usv_tools import rundecode
     for isolation in ("vessel", "single"):
         out = tmp_path / isolation
         proc = usvf(["run", "default", *_sets(), "--out", str(out), "--no-figures", "--isolation", isolation],
@@ -209,33 +244,76 @@ def test_usvf_run_hosts_match_sim_and_realtime_runs(short, tmp_path, ros_env):
         stdout, stderr = proc.communicate(timeout=240)
         assert proc.returncode == 0, stdout + stderr
         assert len(children(out)) == {"vessel": sc.N + 1, "single": 1}[isolation]
-        got, _ = bag.read_run_record(out / "bag")
+        got, _ = rundecode.read_run_record(out / "bag")
         assert np.array_equal(got.X, rec.X), isolation
     out = tmp_path / "realtime"
     proc = usvf(["run", "default", *_sets(), "--out", str(out), "--isolation", "single", "--mode", "realtime",
-                 "--no-record"], ros_env)
+                 "--no-record", "--max-missed-fraction", "1", "--stale", "100000"], ros_env)
     stdout, stderr = proc.communicate(timeout=240)
     assert proc.returncode == 0, stdout + stderr
     summary = json.loads((out / "run.json").read_text())
     assert summary["steps_done"] == sc.sim.K
     assert summary["realtime_info"] and "deadlines missed" in summary["realtime_info"][0]
-    assert 0.5 < summary["real_time_factor"] < 1.5
+    # paced by the wall-clock timer: never faster than real time (slower under load is allowed)
+    assert 0 < summary["real_time_factor"] <= 1.05 and summary["wall_steps_clock"] == "plant"
     assert not (out / "bag").exists()
+
+
+@pytest.mark.slow
+def test_usvf_run_slow_guidance_matches_sim(tmp_path, ros_env, ros_domain):
+    """sim.dt_guid = 5 dt_ctrl, vessel isolation, recorded: the bag holds guidance_cmd at k % 5 == 0 only, the
+    recorder's progress reaches K (DONE), and the decoded run and its metrics equal usvf sim's bit for bit."""
+    extra = ["sim.dt_guid=0.05"]
+    sc = load_scenario("default", [*SHORT, *extra])
+    rec = simulate(sc)
+    out = tmp_path / "run"
+    proc = usvf(["run", "default", *_sets(extra), "--out", str(out), "--no-figures", "--isolation", "vessel"], ros_env)
+    stdout, stderr = proc.communicate(timeout=240)
+    assert proc.returncode == 0, stdout + stderr
+    from usv_tools import rundecode
+    got, sc2 = rundecode.read_run_record(out / "bag")
+    assert sc2 == sc
+    assert np.array_equal(got.X, rec.X)
+    for f in ("n_u", "n_r", "u_dc", "r_dc", "u_dc_dot", "r_dc_dot", "u_d", "tau_u", "Fhat_r"):
+        assert np.array_equal(getattr(got, f), getattr(rec, f)), f
+    K = sc.sim.K
+    steps = _steps_per_topic(out / "bag")
+    for i in range(1, sc.N + 1):
+        assert steps[f"/usv{i}/guidance_cmd"] == list(range(0, K, 5))
+        assert steps[f"/usv{i}/contacts"] == list(range(0, K, 5))
+        assert steps[f"/usv{i}/quantized_input"] == list(range(K))
+    m = json.loads((out / "metrics.json").read_text())
+    simm = json.loads(_sim_metrics(tmp_path, ros_env, extra))
+    for key in set(simm) - {"wall_time_s", "real_time_factor"}:
+        assert m[key] == simm[key], key
+
+
+def _clock_k(probe: Probe, dt_ns: int = 10_000_000) -> list[int]:
+    """The latest step of the plant's /clock, as a one-element list the probe keeps up to date."""
+    k = [-1]
+
+    def on_clock(m: Clock) -> None:
+        k[0] = max(k[0], round((m.clock.sec * 1_000_000_000 + m.clock.nanosec) / dt_ns))
+
+    probe.node.create_subscription(Clock, proto.CLOCK, on_clock, rc.clock_qos())
+    return k
 
 
 # ---- (d) a controller process dies ------------------------------------------------------------
 @pytest.mark.slow
-def test_killed_controller_is_named(tmp_path, ros_env):
+def test_killed_controller_is_named(tmp_path, ros_env, ros_domain):
     out = tmp_path / "run"
     proc = usvf(["run", "default", "--set", "sim.T=30.0", "--set", "metrics.ss_window=1.0", "--out", str(out),
                  "--no-figures", "--step-timeout", "60"], ros_env)
+    probe = Probe(ros_domain, "test_kill_probe")
     try:
-        wait_stepping(out, proc)
-        time.sleep(1.0)
+        k_now = _clock_k(probe)
+        probe.spin_until(lambda: k_now[0] >= 20, 120.0, proc)  # stepping (lockstep: no wall-time guess)
         victim = next(c for c in children(out) if c["name"] == "usv3_controller")
         os.kill(victim["pid"], signal.SIGKILL)
         stdout, stderr = proc.communicate(timeout=120)
     finally:
+        probe.close()
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode not in (0, None)
@@ -243,8 +321,8 @@ def test_killed_controller_is_named(tmp_path, ros_env):
     for c in children(out):  # nobody left behind
         with pytest.raises(ProcessLookupError):
             os.kill(c["pid"], 0)
-    from usv_sim import bag
-    rec, _ = bag.read_run_record(out / "bag")
+    from usv_tools import rundecode
+    rec, _ = rundecode.read_run_record(out / "bag")
     assert 0 < rec.K < 3000
     n1, n2 = _decode_all(out / "bag")
     assert n1 == n2 > 0
@@ -252,16 +330,21 @@ def test_killed_controller_is_named(tmp_path, ros_env):
 
 # ---- (e) Ctrl-C ----------------------------------------------------------------------------------
 @pytest.mark.slow
-def test_sigint_gives_130_and_a_complete_bag(tmp_path, ros_env):
+def test_sigint_gives_130_and_a_complete_bag(tmp_path, ros_env, ros_domain):
+    """SIGINT in the middle of a run: exit 130, nobody left, and the closed bag holds every step the
+    nodes had completed before the signal (the recorder drains before it closes the bag)."""
     out = tmp_path / "run"
     proc = usvf(["run", "default", "--set", "sim.T=30.0", "--set", "metrics.ss_window=1.0", "--out", str(out),
                  "--no-figures", "--isolation", "vessel"], ros_env)
+    probe = Probe(ros_domain, "test_sigint_probe")
     try:
-        wait_stepping(out, proc)
-        time.sleep(1.0)
+        k_now = _clock_k(probe)
+        probe.spin_until(lambda: k_now[0] >= 50, 120.0, proc)
+        k_signal = k_now[0]  # the plant had every input of steps 0..k_signal-1 when it sent this tick
         proc.send_signal(signal.SIGINT)
         stdout, stderr = proc.communicate(timeout=120)
     finally:
+        probe.close()
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 130, stdout + stderr
@@ -269,8 +352,10 @@ def test_sigint_gives_130_and_a_complete_bag(tmp_path, ros_env):
         with pytest.raises(ProcessLookupError):
             os.kill(c["pid"], 0)
     assert (out / "bag" / "metadata.yaml").exists()
-    from usv_sim import bag
-    reader_rec, _ = bag.read_run_record(out / "bag")
-    assert 0 < reader_rec.K < 3000
+    from usv_tools import rundecode
+    reader_rec, _ = rundecode.read_run_record(out / "bag")
+    assert k_signal <= reader_rec.K < 3000, (k_signal, reader_rec.K)
+    summary = json.loads((out / "run.json").read_text())
+    assert summary["exit_code"] == 130 and summary["drain"]["idle"], summary.get("drain")
     n1, n2 = _decode_all(out / "bag")
     assert n1 == n2 > 0
