@@ -21,10 +21,11 @@ from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from usv_formation_msgs.msg import QuantizedInput, VesselState
 
-from usv_guidance import ros_common as rc
-from usv_sim import bag
-from usv_sim.hosts import make_executor
-from usv_sim.recorder import Recorder, message_class
+from usv_runtime import ros_common as rc
+from usv_core import protocol as proto
+from usv_tools import topics as systopics
+from usv_runtime.node_runtime import make_executor
+from usv_tools.recorder import Recorder, message_class
 
 
 def _messages(steps: int, n: int) -> list[tuple[str, bytes]]:
@@ -36,14 +37,14 @@ def _messages(steps: int, n: int) -> list[tuple[str, bytes]]:
             s.header.frame_id, s.vessel_id, s.k = "map", i, k
             q = QuantizedInput()
             q.header.stamp, q.vessel_id, q.k = s.header.stamp, i, k
-            out += [(rc.state_topic(i), serialize_message(s)), (rc.input_topic(i), serialize_message(q))]
+            out += [(proto.state_topic(i), serialize_message(s)), (proto.input_topic(i), serialize_message(q))]
     return out
 
 
 def run(kind: str, steps: int, n: int, domain: int) -> tuple[float, float]:
     """(messages/s through DDS + executor, messages/s of the callback alone)."""
-    topics = [(rc.state_topic(i), bag.STATE_TYPE) for i in range(1, n + 1)]
-    topics += [(rc.input_topic(i), bag.INPUT_TYPE) for i in range(1, n + 1)]
+    topics = [(proto.state_topic(i), systopics.STATE_TYPE) for i in range(1, n + 1)]
+    topics += [(proto.input_topic(i), systopics.INPUT_TYPE) for i in range(1, n + 1)]
     raw = _messages(steps, n)
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain)
@@ -51,10 +52,10 @@ def run(kind: str, steps: int, n: int, domain: int) -> tuple[float, float]:
     ex = None
     try:
         with tempfile.TemporaryDirectory() as tmp:
-            rec = Recorder(bag_dir=Path(tmp) / "bag", topics=topics, mode=rc.LOCKSTEP, n_vessels=n, context=ctx)
+            rec = Recorder(bag_dir=Path(tmp) / "bag", topics=topics, mode=proto.LOCKSTEP, n_vessels=n, context=ctx)
             src = Node("bench_publisher", context=ctx)
             nodes = [rec, src]
-            pubs = {t: src.create_publisher(message_class(ty), t, rc.data_qos(rc.LOCKSTEP)) for t, ty in topics}
+            pubs = {t: src.create_publisher(message_class(ty), t, rc.data_qos(proto.LOCKSTEP)) for t, ty in topics}
             ex = make_executor(kind, ctx)
             for nd in nodes:
                 ex.add_node(nd)
@@ -68,7 +69,7 @@ def run(kind: str, steps: int, n: int, domain: int) -> tuple[float, float]:
             while sum(rec.counts().values()) < len(raw) and time.monotonic() < deadline:
                 ex.spin_once(timeout_sec=0.05)
             dds = sum(rec.counts().values()) / (time.perf_counter() - t0)
-            cb = rec._callback(rc.state_topic(1), bag.STATE_TYPE)
+            cb = rec._callback(proto.state_topic(1), systopics.STATE_TYPE)
             m = 50_000
             t1 = time.perf_counter()
             for _ in range(m):

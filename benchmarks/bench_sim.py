@@ -17,7 +17,7 @@ import yaml
 
 from usv_sim import fleet
 from usv_sim.batch import FleetLaws, simulate
-from usv_sim.scenario import resolve_scenario, scenario_from_dict
+from usv_core.scenario import resolve_scenario, scenario_from_dict
 
 
 def ring_scenario(n: int) -> dict:
@@ -85,7 +85,7 @@ def main() -> None:
     ap.add_argument("--skip-full", action="store_true", help="skip the whole default run")
     args = ap.parse_args()
     if not args.skip_full:
-        from usv_sim.scenario import load_scenario
+        from usv_core.scenario import load_scenario
         sc = load_scenario("default")
         t0 = time.perf_counter()
         simulate(sc)
