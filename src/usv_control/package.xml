@@ -16,6 +16,7 @@
   <exec_depend>usv_runtime</exec_depend>
 
   <test_depend>python3-hypothesis</test_depend>
+  <test_depend>usv_guidance</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>
