@@ -4,6 +4,7 @@ local processes and on a Dask LocalCluster (127.0.0.1); usvf ablation through th
 
 from __future__ import annotations
 
+import importlib
 import json
 import shutil
 import subprocess
@@ -134,11 +135,39 @@ def test_run_tasks_keeps_task_order_and_reports_failures():
         run_tasks(tasks, scheduler="http://127.0.0.1:8786")
 
 
+def _by_value() -> None:
+    """This module's functions go to the workers by value: they need not import it (with pytest's
+    importlib mode its name follows the rootdir, e.g. ``src.usv_tools.test.test_sweep``, which a worker
+    started in another directory, as under ``colcon test``, cannot import)."""
+    import cloudpickle
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+
+
 def test_run_tasks_on_local_cluster(cluster):
+    _by_value()
     tasks = [Task(_sleep_then, (0.4 - 0.1 * i, i)) for i in range(4)]
     assert run_tasks(tasks, scheduler=cluster) == [0, 1, 2, 3]
     res = run_tasks([Task(_boom, ("on a worker",), name="w")], scheduler=cluster, errors="return")
     assert isinstance(res[0], TaskFailure) and res[0].message == "on a worker"
+
+
+def test_run_tasks_fails_when_the_cluster_loses_every_worker(tmp_path):
+    """A task whose module the workers cannot import kills them (they die unpickling it): the runner
+    fails naming the scheduler instead of waiting forever."""
+    distributed = pytest.importorskip("distributed")
+    lc = distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None, memory_limit="1GiB")
+    mod = tmp_path / "usvf_only_here.py"
+    mod.write_text("def one():\n    return 1\n")
+    sys.path.insert(0, str(tmp_path))  # after the workers started: they do not have it
+    try:
+        one = importlib.import_module("usvf_only_here").one
+        with pytest.raises(RunnerError, match="has had no workers for 3 s with 1 of 1 tasks pending"):
+            run_tasks([Task(one)], scheduler=lc.scheduler_address, no_workers_timeout=3.0)
+    finally:
+        sys.path.remove(str(tmp_path))
+        sys.modules.pop("usvf_only_here", None)
+        lc.close()
 
 
 # ---- sweep end to end ----------------------------------------------------------------------------

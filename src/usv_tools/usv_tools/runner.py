@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import re
+import time
 import traceback
 import uuid
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -32,6 +33,11 @@ log = logging.getLogger(__name__)
 ProgressFn = Callable[[int, int, int, Any], None]
 
 _ADDRESS: Final[re.Pattern[str]] = re.compile(r"^(tcp|tls)://[^\s/:]+(:\d{1,5})?$|^(tcp|tls)://\[[0-9a-fA-F:]+\](:\d{1,5})?$")
+
+
+#: A Dask scheduler with tasks pending and no worker for this long fails the run (s).
+NO_WORKERS_TIMEOUT_S: Final[float] = 60.0
+_POLL_S: Final[float] = 0.2
 
 
 class RunnerError(OptionError):
@@ -98,7 +104,8 @@ def _call(fn: Callable[..., Any], args: tuple[Any, ...], kwargs: Mapping[str, An
 
 
 def run_tasks(tasks: Sequence[Task], *, jobs: int = 1, scheduler: str | None = None,
-              progress: ProgressFn | None = None, errors: str = "raise") -> list[Any]:
+              progress: ProgressFn | None = None, errors: str = "raise",
+              no_workers_timeout: float = NO_WORKERS_TIMEOUT_S) -> list[Any]:
     """Run every task and return their results in task order.
 
     Args:
@@ -109,9 +116,12 @@ def run_tasks(tasks: Sequence[Task], *, jobs: int = 1, scheduler: str | None = N
             ``(done, total, index, result)``.
         errors: ``"raise"`` (the first failure raises, pending tasks are cancelled) or ``"return"``
             (a failed task's result is a :class:`TaskFailure`).
+        no_workers_timeout: with ``scheduler``: fail after this many seconds without any worker
+            while tasks are pending.
 
     Raises:
-        RunnerError: bad ``jobs``, ``scheduler`` or ``errors``; a scheduler that cannot be reached.
+        RunnerError: bad ``jobs``, ``scheduler`` or ``errors``; a scheduler that cannot be reached,
+            or that has no workers for ``no_workers_timeout`` s.
     """
     check_jobs(jobs)
     check_scheduler(scheduler)
@@ -124,7 +134,7 @@ def run_tasks(tasks: Sequence[Task], *, jobs: int = 1, scheduler: str | None = N
         return results
     total = len(tasks)
     if scheduler is not None:
-        return _run_dask(tasks, scheduler, capture, progress, results)
+        return _run_dask(tasks, scheduler, capture, progress, results, no_workers_timeout)
     if jobs == 1:
         for n, t in enumerate(tasks):
             results[n] = _call(t.fn, t.args, t.kwargs, t.name, capture)
@@ -147,10 +157,14 @@ def run_tasks(tasks: Sequence[Task], *, jobs: int = 1, scheduler: str | None = N
 
 
 def _run_dask(tasks: list[Task], scheduler: str, capture: bool, progress: ProgressFn | None,
-              results: list[Any]) -> list[Any]:
-    """The tasks on the workers of a Dask scheduler (one future per task, pure=False)."""
+              results: list[Any], no_workers_timeout: float = NO_WORKERS_TIMEOUT_S) -> list[Any]:
+    """The tasks on the workers of a Dask scheduler (one future per task, pure=False).
+
+    A scheduler that has had no worker for ``no_workers_timeout`` s while tasks are pending raises
+    RunnerError (the tasks would wait forever: e.g. every worker died unpickling a task whose module
+    it cannot import)."""
     # imported here: distributed takes about a second to import and local runs never need it
-    from distributed import Client, as_completed as dask_completed
+    from distributed import Client
 
     try:
         client = Client(scheduler, timeout="20s", set_as_default=False)
@@ -162,13 +176,35 @@ def _run_dask(tasks: list[Task], scheduler: str, capture: bool, progress: Progre
         futs = [client.submit(_call, t.fn, t.args, t.kwargs, t.name, capture, pure=False,
                               key=f"usvf-{token}-{n}") for n, t in enumerate(tasks)]
         index = {f.key: n for n, f in enumerate(futs)}
-        total = len(tasks)
+        total, done = len(tasks), 0
+        pending = set(futs)
+        workerless_since: float | None = None
         try:
-            for done, fut in enumerate(dask_completed(futs, loop=client.loop), 1):
-                n = index[fut.key]
-                results[n] = fut.result()
-                if progress is not None:
-                    progress(done, total, n, results[n])
+            while pending:
+                finished = {f for f in pending if f.done()}
+                if not finished:
+                    time.sleep(_POLL_S)
+                    finished = {f for f in pending if f.done()}
+                for fut in sorted(finished, key=lambda f: index[f.key]):
+                    pending.discard(fut)
+                    done += 1
+                    n = index[fut.key]
+                    results[n] = fut.result()
+                    if progress is not None:
+                        progress(done, total, n, results[n])
+                if finished:
+                    workerless_since = None
+                    continue
+                now = time.monotonic()
+                if client.scheduler_info(n_workers=-1).get("workers"):
+                    workerless_since = None
+                elif workerless_since is None:
+                    workerless_since = now
+                elif now - workerless_since > no_workers_timeout:
+                    raise RunnerError(
+                        f"the Dask scheduler at {scheduler} has had no workers for {no_workers_timeout:g} s with "
+                        f"{len(pending)} of {total} tasks pending (workers lost: a worker that cannot import a "
+                        "task's module dies unpickling it; see the workers' logs)", option="--scheduler")
         except BaseException:
             client.cancel(futs)
             raise
