@@ -68,16 +68,18 @@ def test_build_installs_every_package_and_its_entry_points(workspace: Path, ros_
         assert str(workspace / "install" / "usv_sim") in r.stdout and "fleet.launch.py" in r.stdout
 
 
+@pytest.mark.timeout(3600)
 def test_colcon_test_runs_every_package_test(workspace: Path, ros_env: dict) -> None:
     """`colcon test` runs pytest over every package's tests and `colcon test-result` reports them:
     none failed, none is "Ran 0 tests", and each package has its pytest.xml with its tests."""
     pkgs = sorted(p.name for p in (ROOT / "src").iterdir() if (p / "test").is_dir())
     # sequential: the packages' DDS tests each take domains from ROS_DOMAIN_ID + 1 ... (conftest.py).
-    # Not under colcon: the three Dask LocalCluster tests of usv_tools (test_sweep.py, names with
-    # "cluster"): there the cluster's worker processes vanish and the client waits forever (cause not
-    # found yet); they run in the suite itself (./test.sh), where they pass.
-    r = bash("PYTEST_ADDOPTS=\"-k 'not cluster'\" colcon test --executor sequential --event-handlers console_direct-\n"
-             "colcon test-result --verbose --all || true", ros_env, workspace, timeout=3600)
+    # Not the tests marked slow: ./test.sh runs every package test itself; this is about colcon finding,
+    # running and reporting them (pytest options go through --pytest-args: colcon sets PYTEST_ADDOPTS
+    # itself). A per-test timeout turns a hang into a failure with its stack.
+    r = bash("colcon test --executor sequential --event-handlers console_direct- "
+             "--pytest-args -m 'not slow' --timeout=600\n"
+             "colcon test-result --verbose --all || true", ros_env, workspace, timeout=3000)
     assert r.returncode == 0, r.stdout[-5000:] + r.stderr[-5000:]
     assert "Ran 0 tests" not in r.stdout
     for pkg in pkgs:
