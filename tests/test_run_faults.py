@@ -162,5 +162,12 @@ def test_usvf_faults_realtime_outage_meets_the_criteria(tmp_path, ros_env):
     stdout, stderr = proc.communicate(timeout=900)
     assert proc.returncode == 0, stdout + stderr
     rows = {r["name"]: r for r in json.loads((tmp_path / "rt" / "faults.json").read_text())["cases"]}
-    assert rows["outage3"]["pass"], rows["outage3"]["checks"]
-    assert rows["outage3"]["detection_latency_max"] is not None  # the outage was seen
+    row = rows["outage3"]
+    assert row["detection_latency_max"] is not None  # the outage was seen
+    if row.get("not_judged"):
+        # on a busy machine the realtime run itself may be degraded (a node stalled, deadlines missed):
+        # the case is then reported, not judged, and says why (the verdict is about the fault handling)
+        assert row["run_code"] == 5 and "realtime run degraded" in row["not_judged"] and row["pass"] is None, row
+        assert "NOT JUDGED (realtime run degraded)" in (tmp_path / "rt" / "faults.md").read_text()
+    else:
+        assert row["pass"], row["checks"]

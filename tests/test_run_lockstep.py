@@ -158,7 +158,12 @@ def _probe_broadcast_subscriptions(domain: int, node: str = "guidance_node", ns:
                 except Exception:  # noqa: BLE001 - node seen but not yet its endpoints
                     subs = set()
                 on4 = {f"{i.node_namespace}/{i.node_name}" for i in probe.get_subscriptions_info_by_topic("/usv4/broadcast")}
-                if subs and {"/usv2/guidance_node"} <= on4:
+                # discovery of one node's endpoints arrives piecemeal (under load, seconds apart): wait for
+                # at least the two expected, so that a missing or an extra one is a real finding
+                if len(subs) >= 2 and {"/usv2/guidance_node"} <= on4:
+                    time.sleep(1.0)  # any further (wrong) subscription has time to show too
+                    subs = {t for t, _ in probe.get_subscriber_names_and_types_by_node(node, ns)
+                            if t.endswith("/broadcast")}
                     return subs, on4
             time.sleep(0.1)
         return subs, set()

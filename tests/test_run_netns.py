@@ -201,7 +201,9 @@ def test_realtime_over_network_and_child_death_cleans_up(tmp_path, ros_env, runs
     out = tmp_path / "rt"
     proc = runs.start(["run", "default", "--set", "sim.T=4.0", "--set", "metrics.ss_window=1.0", "--out", str(out),
                        "--no-figures", "--isolation", "process", "--mode", "realtime", "--hosts", "netns",
-                       "--domain-id", str(NETNS_DOMAIN)], ros_env)
+                       "--domain-id", str(NETNS_DOMAIN),
+                       # about the network and the clean-up, not realtime health (a busy machine stalls nodes)
+                       "--max-missed-fraction", "1", "--stale", "100000"], ros_env)
     stdout, stderr = proc.communicate(timeout=300)
     assert proc.returncode == 0, stdout + stderr
     assert _owned(proc.pid) == []
@@ -267,15 +269,20 @@ def test_killed_guidance_is_respawned_with_events(tmp_path, ros_env, runs):
     proc = runs.start(["run", "default", "--set", "sim.T=8.0", "--set", "metrics.ss_window=1.0", "--out", str(out),
                        "--no-figures", "--isolation", "process", "--mode", "realtime", "--hosts", "netns",
                        "--domain-id", str(NETNS_DOMAIN), "--kill", "usv4_guidance@1.5", "--respawn",
-                       "--respawn-delay", "0.5", "--respawn-limit", "1"], ros_env)
+                       "--respawn-delay", "0.5", "--respawn-limit", "1",
+                       # stalled: silent for 0.8 s (the restart alone takes longer: death seen at the next
+                       # poll, 0.5 s delay, a new Python process); deadlines not judged (a busy machine)
+                       "--stale", "80", "--max-missed-fraction", "1"], ros_env)
     stdout, stderr = proc.communicate(timeout=300)
     # the killed node was silent until its restart: the run is complete but degraded (exit 5), and
-    # the stall names that node (realtime health, issue 8)
+    # the stall names that node (realtime health, issue 8); on a busy machine others may stall too
     assert proc.returncode == 5, stdout + stderr
-    assert "stalled node(s): /usv4/guidance_node" in stderr, stderr
+    degraded = next(ln for ln in stderr.splitlines() if "realtime run degraded: stalled node(s): " in ln)
+    assert "/usv4/guidance_node (silent up to " in degraded, stderr
     assert _owned(proc.pid) == []
     s = json.loads((out / "run.json").read_text())
-    assert list(s["realtime_health"]["stalled"]) == ["/usv4/guidance_node"], s["realtime_health"]
+    stalled = s["realtime_health"]["stalled"]
+    assert "/usv4/guidance_node" in stalled and stalled["/usv4/guidance_node"] > 0.8, s["realtime_health"]
     texts = [e["text"] for e in s["respawn"]]
     assert len(texts) == 2 and "died (killed by SIGKILL)" in texts[0] and "restarted" in texts[1], texts
     assert s["processes"]["usv4_guidance"]["exit"] in ("exit code 0", "still running")

@@ -12,6 +12,7 @@ import math
 import struct
 import subprocess
 import tempfile
+import time
 from pathlib import Path
 from typing import Any, Callable
 
@@ -427,8 +428,14 @@ def test_executable_bad_broadcast_is_fatal_exit_3(tmp_path: Path, ros_env: dict[
         spin_until(ex, [drv], lambda: sub.get_publisher_count() >= 1 and pub.get_subscription_count() >= 1
                    or proc.poll() is not None, timeout=120.0)
         assert proc.poll() is None, proc.communicate()
-        pub.publish(NeighborBroadcast(vessel_id=99, k=0, hand_point=True))
-        spin_until(ex, [drv], lambda: bool(events), timeout=120.0)  # generous: a loaded CI machine
+        # matched on our side does not mean the node has matched us yet (its reader drops data of a writer
+        # it has not discovered): publish again every second until the FATAL arrives or the node exits
+        bad = NeighborBroadcast(vessel_id=99, k=0, hand_point=True)
+        t_end = time.monotonic() + 120.0  # generous: a loaded CI machine
+        while not events and time.monotonic() < t_end:
+            pub.publish(bad)
+            spin_until_exit(ex, [drv], until=lambda: bool(events), timeout_sec=1.0, raise_failure=False)
+        assert events, "no FATAL event within 120 s"
         out, err = proc.communicate(timeout=120.0)
         assert proc.returncode == 3, err
         assert events[0].level == RunEvent.FATAL and events[0].node == "/usv2/guidance_node"

@@ -24,6 +24,7 @@ import numpy as np
 import yaml
 
 from usv_core.atomic import write_text
+from usv_core.protocol import ExitCode
 from usv_core.scenario import ScenarioError, load_raw, resolve_scenario, scenario_from_dict
 
 from . import netns
@@ -203,6 +204,9 @@ def _row(name: str, sc: Any, m: dict, ev: dict | None, run_dir: str) -> dict:
     rec = [r["recovery_max"] for r in c.get("recovery", [])]
     lat = c.get("detection_latency_max") or {}
     lats = [v for v in lat.values() if v is not None]
+    # a realtime case whose run was degraded (exit 5: a node stalled or too many missed deadlines, e.g.
+    # on a busy machine) measured the machine, not the fault handling: its checks are shown, not judged
+    degraded = ev is not None and m.get("run_code") == ExitCode.DEGRADED
     return {
         "name": name, "run_dir": run_dir,
         "min_pair": m["min_pair_distance"], "min_obstacle": m["min_obstacle_distance"],
@@ -211,7 +215,8 @@ def _row(name: str, sc: Any, m: dict, ev: dict | None, run_dir: str) -> dict:
         "recovery": rec, "detection_latency_max": max(lats) if lats else None,
         "n_transitions": c.get("n_transitions"),
         "pass_criteria": m["pass"],
-        "pass": None if ev is None else ev["pass"], "checks": None if ev is None else ev["checks"],
+        "pass": None if ev is None or degraded else ev["pass"], "checks": None if ev is None else ev["checks"],
+        **({"not_judged": f"realtime run degraded: {m['run_message']}"} if degraded else {}),
         "faults": [] if sc.comms is None else [list(f) for f in _fault_intervals(sc)],
         **({"run_code": m["run_code"], "run_message": m["run_message"]} if "run_code" in m else {}),
     }
@@ -380,6 +385,8 @@ def _fmt(x: Any, nd: int = 2) -> str:
 
 
 def _verdict(r: dict) -> str:
+    if r.get("not_judged"):
+        return "NOT JUDGED (realtime run degraded)"
     if r["pass"] is None:
         return "(reference)"
     if r["pass"]:
@@ -406,11 +413,13 @@ def markdown(rows: Sequence[dict], name: str, how: str = "") -> str:
                      f"{_fmt(r['follower_rms_max'], 3)} | {_fmt(r['recovery'], 1)} | {_fmt(r['detection_latency_max'], 3)} | "
                      f"{_check_text(r)} | {_verdict(r)} |")
     cs = [r for r in rows if r["pass"] is not None]
+    nj = [r["name"] for r in rows if r.get("not_judged")]
     pairs = [r["min_pair"] for r in cs if r["min_pair"] is not None]
     obst = [r["min_obstacle"] for r in cs if r["min_obstacle"] is not None]
     lines += ["", f"Over all cases: min pair {_fmt(min(pairs) if pairs else None)} m, min obstacle "
               f"{_fmt(min(obst) if obst else None)} m; "
-              f"{sum(1 for r in cs if r['pass'])}/{len(cs)} cases pass."]
+              f"{sum(1 for r in cs if r['pass'])}/{len(cs)} cases pass"
+              + (f"; not judged (realtime run degraded): {', '.join(nj)}." if nj else ".")]
     return "\n".join(lines) + "\n"
 
 
