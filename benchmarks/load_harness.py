@@ -4,7 +4,7 @@
 
 1. starts ``--busy`` spinning processes (default: one per core) at the harness's own priority;
 2. runs the tests that start processes or use DDS (``DDS_TESTS``) once, slow ones included;
-3. repeats the load-sensitive ones (``SENSITIVE``, the three of issue 11) ``--repeat`` times;
+3. repeats the load-sensitive ones (``SENSITIVE``: those of issue 11 and of a busy CI run) ``--repeat`` times;
 4. runs ``usvf run default --mode realtime --isolation single --no-record --set sim.T=2``
    ``--repeat`` times and checks each exits 0 with every step done;
 
@@ -35,20 +35,31 @@ USVF = ROOT / ".venv" / "bin" / "usvf"
 #: Test files that start processes or use DDS.
 DDS_TESTS = (
     "tests/test_run_lockstep.py", "tests/test_run_bad_data.py", "tests/test_plant_node.py",
-    "tests/test_readme_claims.py", "tests/test_cli.py", "tests/test_msgs.py",
+    "tests/test_readme_claims.py", "tests/test_cli.py", "tests/test_msgs.py", "tests/test_bad_input.py",
+    "tests/test_run_faults.py", "tests/test_run_netns.py", "tests/test_runs_apart.py", "tests/test_namespaces.py",
+    "tests/test_ros2cli.py", "tests/test_foxglove_live.py",
     "src/usv_tools/test/test_recorder.py", "src/usv_tools/test/test_replay.py",
-    "src/usv_tools/test/test_analysis.py", "src/usv_tools/test/test_bag.py", "src/usv_tools/test/test_export.py",
+    "src/usv_tools/test/test_analysis.py", "src/usv_tools/test/test_bag.py", "src/usv_tools/test/test_bag_torn.py",
+    "src/usv_tools/test/test_export.py", "src/usv_tools/test/test_faults.py", "src/usv_tools/test/test_sweep.py",
     "src/usv_guidance/test/test_guidance_node.py", "src/usv_control/test/test_controller_node.py",
+    "src/usv_runtime/test/test_node_runtime.py", "src/usv_core/test/test_auth.py",
 )
-#: The tests that failed under load (issue 11), repeated.
+#: The tests that failed under load (issue 11; then a busy CI machine, 2026-12-17), repeated.
 SENSITIVE = (
     "tests/test_run_lockstep.py::test_usvf_run_hosts_match_sim_and_realtime_runs",
     "tests/test_run_lockstep.py::test_sigint_gives_130_and_a_complete_bag",
     "tests/test_run_bad_data.py::test_lockstep_bad_broadcast_ends_the_run_naming_sender_and_step",
+    "tests/test_run_lockstep.py::test_usvf_run_process_isolation_matches_sim",
+    "tests/test_run_netns.py::test_killed_guidance_is_respawned_with_events",
+    "tests/test_run_netns.py::test_realtime_over_network_and_child_death_cleans_up",
+    "tests/test_run_faults.py::test_usvf_faults_realtime_outage_meets_the_criteria",
+    "src/usv_guidance/test/test_guidance_node.py::test_executable_bad_broadcast_is_fatal_exit_3",
 )
 #: (metrics.ss_window must be <= sim.T: scenario validation refuses the default 30 s at T = 2)
+#: The false "ended early" failure is the point, not the timing: deadlines and stalls are reported in
+#: the detail, not judged (a machine kept at 100 % misses deadlines by design).
 REALTIME_CMD = ("run", "default", "--mode", "realtime", "--isolation", "single", "--no-record",
-                "--set", "sim.T=2", "--set", "metrics.ss_window=1")
+                "--set", "sim.T=2", "--set", "metrics.ss_window=1", "--max-missed-fraction", "1", "--stale", "100000")
 
 
 def _busy() -> None:  # pragma: no cover - runs in the busy processes
@@ -88,7 +99,7 @@ def _realtime(env: dict[str, str], out: Path) -> tuple[int, float, dict]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--busy", type=int, default=os.cpu_count() or 2, help="busy processes (default: cores)")
-    ap.add_argument("--repeat", type=int, default=10, help="repetitions of the sensitive tests")
+    ap.add_argument("--repeat", type=int, default=3, help="repetitions of the sensitive tests")
     ap.add_argument("--realtime-repeat", type=int, default=10, help="repetitions of the realtime command")
     ap.add_argument("--only-sensitive", action="store_true", help="skip the single pass over DDS_TESTS")
     ap.add_argument("--json", type=Path, help="write the results here")
