@@ -578,7 +578,9 @@ def test_realtime_style_bag_skipped_and_repeated_steps(tmp_path):
     sc = load_scenario("default", ["sim.T=0.2", "metrics.ss_window=0.2"])
     rec = simulate(sc)
     K = rec.K
-    skip = {("/usv2/guidance_cmd", 7), ("/usv2/quantized_input", 7), ("/usv2/controller_diag", 7)}
+    # vessel 4's state 12 lost: the recorder fell behind by more than the topic's history (busy machine)
+    skip = {("/usv2/guidance_cmd", 7), ("/usv2/quantized_input", 7), ("/usv2/controller_diag", 7),
+            ("/usv4/state", 12)}
     path = tmp_path / "bag"
     with BagWriter(path) as w:
         for topic, type_name, t, raw in messages_from_record(rec, sc):
@@ -596,4 +598,9 @@ def test_realtime_style_bag_skipped_and_repeated_steps(tmp_path):
     assert r.n_u[7, 1] == rec.n_u[6, 1] and r.u_d[7, 1] == rec.u_d[6, 1]
     mask = np.ones(K, bool)
     mask[7] = False
-    assert np.array_equal(r.n_u[mask], rec.n_u[mask]) and np.array_equal(r.X, rec.X)
+    assert np.array_equal(r.n_u[mask], rec.n_u[mask])
+    # the lost state is held from step 11 (and said); the record is complete to K, every other state exact
+    assert np.array_equal(r.X[12, 3], rec.X[11, 3])
+    held = np.ones(r.X.shape[0], bool)
+    held[12] = False
+    assert np.array_equal(r.X[held], rec.X[held]) and np.array_equal(r.X[12, [0, 1, 2, 4]], rec.X[12, [0, 1, 2, 4]])

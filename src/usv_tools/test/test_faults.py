@@ -9,7 +9,7 @@ import pytest
 
 from usv_core.scenario import ScenarioError
 from usv_tools.cli import main
-from usv_tools.faults import DEFAULT_CASES, case_scenarios, load_cases
+from usv_tools.faults import DEFAULT_CASES, case_scenarios, evaluate_case, load_cases, markdown
 from usv_tools.metrics import hold_start
 
 
@@ -80,3 +80,29 @@ def test_usvf_faults_tiny_campaign_and_errors(tmp_path, capsys) -> None:
     bad.write_text("cases:\n  - {name: a, comms: {outages: [{t0: 5, t1: 4, vessels: [3]}]}}\n")
     assert main(["faults", "default", "--cases", str(bad), "--out", str(tmp_path / "y")]) == 2
     assert not (tmp_path / "y").exists()  # checked before anything is written
+
+
+def test_rejoin_ideal_of_a_record_that_ends_early() -> None:
+    """An incomplete record (a realtime bag cut short) is compared over the steps it has, no traceback:
+    back in time before it ends -> judged; the hold window not inside the record -> not rejoined."""
+    from usv_core.scenario import load_scenario
+    sc = load_scenario("default")  # conv_thresh 0.5 m, conv_hold 5 s
+    t = np.arange(2001) * 0.01
+    ideal = np.zeros((2001, 5, 6))
+    X = ideal[:1500].copy()
+    X[:500, :, 0] = 3.0  # 3 m off until t = 5 s, then on the ideal path
+    case = {"check": {"rejoin_ideal": {"t1": 2.0, "within": 4.0}}}
+    ev = evaluate_case(case, sc, {}, {"t": t[:1500], "X": X}, ideal)
+    assert ev["checks"]["rejoin_ideal"]["per_vessel"] == pytest.approx([3.0] * 4) and ev["pass"]
+    ev = evaluate_case(case, sc, {}, {"t": t[:900], "X": X[:900]}, ideal)  # ends 4 s after the return
+    assert ev["checks"]["rejoin_ideal"]["per_vessel"] == [None] * 4 and not ev["pass"]
+
+
+def test_degraded_realtime_case_is_reported_not_judged() -> None:
+    rows = [{"name": "ideal", "min_pair": 6.0, "min_obstacle": 5.0, "follower_rms_max": 0.1, "recovery": [],
+             "detection_latency_max": None, "pass": None, "checks": None},
+            {"name": "outage3", "min_pair": 6.0, "min_obstacle": 5.0, "follower_rms_max": 0.1, "recovery": [1.0],
+             "detection_latency_max": 0.3, "pass": None, "not_judged": "realtime run degraded: x",
+             "checks": {"pairs": {"pass": True, "value": 6.0, "target": ">= 5.0"}}}]
+    md = markdown(rows, "default", " (realtime)")
+    assert "| NOT JUDGED (realtime run degraded) |" in md and "0/0 cases pass; not judged (realtime run degraded): outage3." in md

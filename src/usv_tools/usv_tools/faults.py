@@ -140,9 +140,12 @@ def evaluate_case(case: dict, sc: Any, metrics: dict, ts: dict, ideal_X: np.ndar
         t1, within = float(r["t1"]), float(r["within"])
         per = []
         if ideal_X is not None:
-            d = np.linalg.norm(X[:, :, :2] - ideal_X[:, :, :2], axis=2)
+            # a record that ends early (an incomplete bag) is compared over the steps it has: a vessel
+            # not back in time before it ends counts as not rejoined
+            n = min(len(X), len(ideal_X))
+            d = np.linalg.norm(X[:n, :, :2] - ideal_X[:n, :, :2], axis=2)
             for i in range(1, N):
-                s = hold_start(t, d[:, i] <= thr, t1, hold)
+                s = hold_start(t[:n], d[:, i] <= thr, t1, hold)
                 per.append(None if s is None else s - t1)
         worst = None if (not per or any(p is None for p in per)) else max(per)
         res["rejoin_ideal"] = {"pass": worst is not None and worst <= within, "value": worst,

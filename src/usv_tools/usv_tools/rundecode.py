@@ -102,6 +102,16 @@ class _Rows:
             return int(h.size) * stride
         return int(np.argmin(h)) * stride
 
+    def last(self) -> int:
+        """The largest step present (-1: none)."""
+        ks = np.flatnonzero(self.have)
+        return int(ks[-1]) if ks.size else -1
+
+    def missing(self, n: int) -> int:
+        """Steps of 0..n-1 without a message."""
+        m = min(n, self.have.size)
+        return n - int(self.have[:m].sum())
+
     def table(self, n: int) -> np.ndarray:
         """Rows k = 0..n-1. A step without a message (a realtime node that skipped it) repeats the
         previous step's row, as the receivers hold the latest value; steps before the first message
@@ -179,7 +189,14 @@ def decode_run(bag: Path, scenario: Scenario | None = None, *, reader: BagReader
     if realtime_bag(reader):
         # realtime: a node steps on its own timer with the latest state, so a step may be skipped
         # (table() repeats the previous message, as its receivers held it; also at the end, where a
-        # node may stop on DONE first) or seen twice (the first kept). The plant's states set K.
+        # node may stop on DONE first) or seen twice (the first kept). The plant's states set K: the
+        # last step with a state of every vessel. A state missing before it (the recorder fell behind
+        # on a busy machine by more than the topics' history) is held from the step before, and said.
+        k_state = min(r.last() for r in filled["state"])
+        held = sum(r.missing(k_state + 1) for r in filled["state"])
+        if held:
+            log.warning("%s: %d vessel states missing from the realtime bag before k = %d (the recorder fell "
+                        "behind): each held from the step before", bag, held, k_state)
         K = k_state if all(r.any for kind in KINDS[1:] for r in filled[kind]) else 0
     else:  # lockstep: one message per step; a gap means the bag is incomplete from there on
         m = sc.sim.guid_every  # guidance_cmd at the guidance steps k % m == 0 only (sim.dt_guid)
