@@ -19,6 +19,7 @@ from usv_tools.ablation import ABLATIONS, run_ablation
 from usv_tools.runner import RunnerError, Task, TaskFailure, run_tasks
 from usv_tools.sweep import SweepError, parse_random, parse_vary, plan_sweep
 
+ROOT = Path(__file__).resolve().parents[3]
 USVF = shutil.which("usvf") or str(Path(sys.executable).with_name("usvf"))
 #: 10 s of `default` (1000 control steps): a run takes about a second.
 SHORT = ["sim.T=10.0", "metrics.ss_window=5.0"]
@@ -39,10 +40,24 @@ def _boom(msg: str) -> None:
 
 @pytest.fixture(scope="module")
 def cluster():
-    """A Dask LocalCluster of two single-threaded worker processes on 127.0.0.1."""
+    """A Dask LocalCluster of two single-threaded worker processes on 127.0.0.1.
+
+    Workers unpickle a task's function by its module name; this module's (``_sleep_then``, ``_boom``)
+    is named after the rootdir under pytest's importlib mode (``src.usv_tools.test.test_sweep``), so
+    the workers get the repository root on their path: under ``colcon test`` the working directory is
+    the package's build directory, where a worker could not import it and would die unpickling the
+    task (as a user's workers must have the project installed, README "Runner"). Spawned workers take
+    this process's ``sys.path`` (multiprocessing's spawn), so it is appended here while they start."""
     distributed = pytest.importorskip("distributed")
-    lc = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                  dashboard_address=None, memory_limit="1GiB")
+    added = str(ROOT) not in sys.path
+    if added:
+        sys.path.append(str(ROOT))
+    try:
+        lc = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                      dashboard_address=None, memory_limit="1GiB")
+    finally:
+        if added:
+            sys.path.remove(str(ROOT))
     try:
         yield lc.scheduler_address
     finally:
@@ -135,16 +150,7 @@ def test_run_tasks_keeps_task_order_and_reports_failures():
         run_tasks(tasks, scheduler="http://127.0.0.1:8786")
 
 
-def _by_value() -> None:
-    """This module's functions go to the workers by value: they need not import it (with pytest's
-    importlib mode its name follows the rootdir, e.g. ``src.usv_tools.test.test_sweep``, which a worker
-    started in another directory, as under ``colcon test``, cannot import)."""
-    import cloudpickle
-    cloudpickle.register_pickle_by_value(sys.modules[__name__])
-
-
 def test_run_tasks_on_local_cluster(cluster):
-    _by_value()
     tasks = [Task(_sleep_then, (0.4 - 0.1 * i, i)) for i in range(4)]
     assert run_tasks(tasks, scheduler=cluster) == [0, 1, 2, 3]
     res = run_tasks([Task(_boom, ("on a worker",), name="w")], scheduler=cluster, errors="return")
