@@ -38,7 +38,6 @@ THIRD_PARTY = {
     "ament_index_python": (None, "ament_index_python"),
     "dask": ("dask", "python3-dask"),
     "distributed": ("distributed", "python3-distributed"),
-    "cloudpickle": ("cloudpickle", "python3-cloudpickle"),
     "foxglove": ("foxglove-sdk", "python3-foxglove-sdk"),
     "websockets": ("websockets", "python3-websockets"),
 }

@@ -30,7 +30,6 @@
 
   <test_depend>builtin_interfaces</test_depend>
   <test_depend>geometry_msgs</test_depend>
-  <test_depend>python3-cloudpickle</test_depend>
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-rosbags</test_depend>

@@ -14,7 +14,7 @@ setup(
     ],
     install_requires=["setuptools", "dask", "distributed", "foxglove-sdk", "matplotlib", "mcap", "mcap-ros2-support",
                       "numpy", "PyYAML"],
-    extras_require={"test": ["cloudpickle", "hypothesis", "pytest", "rosbags"]},
+    extras_require={"test": ["hypothesis", "pytest", "rosbags"]},
     zip_safe=False,
     maintainer="usv-formation developers",
     maintainer_email="dev@usv-formation.invalid",
