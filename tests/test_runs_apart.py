@@ -192,6 +192,33 @@ def test_lockstep_forged_events_are_dropped_and_results_unchanged(tmp_path, ros_
 
 
 @pytest.mark.slow
+def test_foreign_clock_is_no_progress_of_the_run(tmp_path, ros_env, ros_domain):
+    """/clock has no run id (rosgraph_msgs/Clock): a foreign one on the domain (a replay's stamps,
+    1.7e9 s) is ignored; an interrupted run (no DONE: its steps are the monitor's /clock) reports
+    the steps its own plant made, not 1.7e11."""
+    import signal
+    sc = load_scenario("default", ["sim.T=30.0", "metrics.ss_window=30.0"])
+    out = tmp_path / "run"
+    proc = usvf(["run", "default", *LONG, "--out", str(out), "--no-figures", "--isolation", "single"], ros_env)
+    probe = Probe(ros_domain, "usvf_test_probe")
+    try:
+        k_now = _clock_k(probe, round(sc.sim.dt_ctrl * 1e9))
+        pub = probe.node.create_publisher(Clock, proto.CLOCK, rc.clock_qos())
+        probe.spin_until(lambda: k_now[0] >= 20 and pub.get_subscription_count() >= 2, 120.0, proc)
+        foreign = Clock()
+        foreign.clock.sec = 1_700_000_000
+        pub.publish(foreign)
+        assert pub.wait_for_all_acked(Duration(seconds=10))
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = _finish(proc)
+    finally:
+        probe.close()
+    assert proc.returncode == 130, stderr[-3000:]
+    summary = json.loads((out / "run.json").read_text())
+    assert 20 <= summary["steps_done"] <= sc.sim.K, summary["steps_done"]
+
+
+@pytest.mark.slow
 def test_lockstep_forged_broadcast_is_fatal_naming_topic_and_sender(tmp_path, ros_env, ros_domain):
     sc = load_scenario("default", ["sim.T=30.0", "metrics.ss_window=30.0"])
     dt_ns = round(sc.sim.dt_ctrl * 1e9)

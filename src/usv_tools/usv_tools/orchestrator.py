@@ -203,8 +203,11 @@ class RunResult:
 class Monitor:
     """The orchestrator's own node: /usvf/events and /clock (progress)."""
 
-    def __init__(self, ctx: Context, dt_ns: int, key_file: str = "") -> None:
+    def __init__(self, ctx: Context, dt_ns: int, key_file: str = "", k_max: int | None = None) -> None:
         self.RunEvent = RunEvent
+        #: /clock carries no run id (rosgraph_msgs/Clock): a time outside 0..K steps is no clock of this
+        #: run's plant (e.g. a replay's wall-clock stamps on a shared domain) and is ignored
+        self.k_max = k_max
         # events are checked with the run's key: a forged DONE or FATAL is dropped (and counted)
         self.node = auth_node("usvf_run", key_file, context=ctx, start_parameter_services=False)
         self.dt_ns = dt_ns
@@ -246,11 +249,14 @@ class Monitor:
 
     def _on_clock(self, msg: Any) -> None:
         now = time.monotonic()
+        ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+        k = round(ns / self.dt_ns)
+        if self.k_max is not None and not 0 <= k <= self.k_max:
+            return
         if self.t_first_clock is None:
             self.t_first_clock = now
         self.t_last_clock = now
-        ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
-        self.k = max(self.k, round(ns / self.dt_ns))
+        self.k = max(self.k, k)
 
 
 @dataclass
@@ -498,7 +504,7 @@ class Orchestrator:
             # the monitor and the recorder exist before any child: the children's first discovery
             # announcements find them (a participant created later is found only at the others'
             # next periodic announcement, seconds later)
-            mon = Monitor(ctx, round(self.sc.sim.dt_ctrl * 1e9), str(self.key_file))
+            mon = Monitor(ctx, round(self.sc.sim.dt_ctrl * 1e9), str(self.key_file), k_max=self.K)
             if self.supervisor is not None:
                 self.supervisor.publish = mon.publisher()
             if self.record:
