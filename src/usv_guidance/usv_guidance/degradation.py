@@ -30,6 +30,8 @@ __all__ = ["FRESH", "STALE", "LOST", "CLASS_NAMES", "RAMP_TIME", "classify", "de
            "Transition", "LinkStatus", "NeighborMonitor", "guidance_step_with_links", "EdgeClasses"]
 
 FRESH, STALE, LOST = 0, 1, 2
+#: builds a Broadcast from one tuple (the fields in order) without NamedTuple's keyword-parsing __new__
+_new = tuple.__new__
 CLASS_NAMES: tuple[str, str, str] = ("fresh", "stale", "lost")
 #: §16.2: an edge that returns is ramped in over this time, s.
 RAMP_TIME = 1.0
@@ -53,7 +55,8 @@ def dead_reckon(b: Broadcast, n_steps: int, dt: float) -> Broadcast:
     if n_steps == 0:
         return b
     a = n_steps * dt
-    return Broadcast(vessel_id=b.vessel_id, k=b.k, hx=b.hx + a * b.hdx, hy=b.hy + a * b.hdy, hdx=b.hdx, hdy=b.hdy)
+    vessel_id, k, hx, hy, hdx, hdy = b
+    return _new(Broadcast, (vessel_id, k, hx + a * hdx, hy + a * hdy, hdx, hdy))
 
 
 def ramp_factor(steps_since_return: int, dt: float) -> float:
@@ -138,23 +141,22 @@ class NeighborMonitor:
         if not (self._nominal and self._started):
             return None
         ns_, nl_ = self._ns, self._nl
-        cls = self._cls
         oldest = k
-        q = 0
         get = usable.get
-        for j in self._ids:
+        for j, old in zip(self._ids, self._cls):
             b = get(j)
             if b is None:
                 return None
             kj = b.k
             a = k - kj
             c = FRESH if a <= ns_ else (STALE if a <= nl_ else LOST)
-            if c != cls[q] or c == LOST:
+            if c != old or c == LOST:
                 return None
             if kj < oldest:
                 oldest = kj
-            q += 1
-        return self._nominal_status(k - oldest if self._n else -1)
+        max_age = k - oldest if self._n else -1
+        st = self._cache.get(max_age)
+        return self._nominal_status(max_age) if st is None else st
 
     def update(self, k: int, stamps: Sequence[int | None]) -> LinkStatus:
         """§16.2 at step k from the stamps k_j of the newest usable broadcasts (None = never heard).
@@ -243,8 +245,11 @@ def guidance_step_with_links(
         ids = monitor.neighbor_ids
         nb = {j: dead_reckon(b, k - b.k, dt) for j, b, w in zip(ids, map(usable.get, ids), status.weights)
               if w > 0.0 and b is not None}
-    g = law.step(k=k, x=x, y=y, psi=psi, v=v, neighbors=nb, others=others, obstacles=obstacles,
-                 **law_kwargs)  # type: ignore[arg-type]
+    if law_kwargs:
+        g = law.step(k=k, x=x, y=y, psi=psi, v=v, neighbors=nb, others=others, obstacles=obstacles,
+                     **law_kwargs)  # type: ignore[arg-type]
+    else:  # the same call without merging an empty mapping of further inputs
+        g = law.step(k=k, x=x, y=y, psi=psi, v=v, neighbors=nb, others=others, obstacles=obstacles)
     return g, status
 
 

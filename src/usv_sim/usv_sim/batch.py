@@ -8,6 +8,9 @@ from __future__ import annotations
 
 import gc
 import logging
+import math
+from collections.abc import Iterable
+from itertools import chain
 from dataclasses import dataclass, field
 from operator import attrgetter
 from typing import Callable
@@ -80,6 +83,11 @@ class FleetComms:
     inputs: list[InputHold] = field(init=False)
     senders_to: list[list[int]] = field(init=False)
     has_node_faults: bool = field(init=False)
+    direct: list[bool] = field(init=False)
+    offers: list[tuple[Callable[[int, Broadcast], None], ...]] = field(init=False)
+    takes: list[tuple[tuple[int, Callable[[int], Broadcast | None]], ...]] = field(init=False)
+    hold_commands: list[Callable] = field(init=False)
+    input_functions: list[Callable] = field(init=False)
 
     def __post_init__(self) -> None:
         sc = self.scenario
@@ -103,6 +111,12 @@ class FleetComms:
         self.senders_to = [[i for i in range(sc.N) if j + 1 in self.receivers[i] and not self.direct[i]]
                            for j in range(sc.N)]
         self.has_node_faults = bool(sc.comms.node_faults)
+        #: [j]: the offer methods of the receivers in senders_to[j] (per step: broadcast k of j to each)
+        self.offers = [tuple(self.receivers[i][j + 1].offer for i in self.senders_to[j]) for j in range(sc.N)]
+        #: [i]: (j, take method) of every receiver of vessel i, in neighbour order
+        self.takes = [tuple((j, rc.take) for j, rc in self.receivers[i].items()) for i in range(sc.N)]
+        self.hold_commands = [h.command for h in self.holds]  #: [i]: CommandHold.command of vessel i
+        self.input_functions = [h.input for h in self.inputs]  #: [i]: InputHold.input of vessel i
 
 
 def simulate(sc: Scenario, *, steps: int | None = None, progress: ProgressFn | None = None) -> RunRecord:
@@ -143,12 +157,22 @@ def simulate(sc: Scenario, *, steps: int | None = None, progress: ProgressFn | N
                     s_rows=s_rows if laws.vortex else None, B=len(obstacles))
     if comms is not None:
         l_rows, f_rows, events = rows[6:]
-        rec.link_counts = np.array([(r.n_fresh, r.n_stale, r.n_lost) for r in l_rows], dtype=np.int64).reshape(K, N, 3)
-        rec.link_max_age = np.array([r.max_age for r in l_rows], dtype=np.int64).reshape(K, N)
-        rec.fail_state = np.array(f_rows, dtype=np.int64).reshape(K, N, 3)
-        rec.link_events = np.array([(e.k, e.vessel, e.neighbor, e.old, e.new, e.age) for e in events],
-                                   dtype=np.int64).reshape(-1, 6)
+        rec.link_counts = _int_array(map(_COUNTS_GET, l_rows), (K, N, 3))
+        rec.link_max_age = np.fromiter(map(_MAX_AGE_GET, l_rows), dtype=np.int64, count=K * N).reshape(K, N)
+        rec.fail_state = _int_array(f_rows, (K, N, 3))
+        rec.link_events = _int_array(((e.k, e.vessel, e.neighbor, e.old, e.new, e.age) for e in events),
+                                     (len(events), 6))
     return rec
+
+
+_COUNTS_GET = attrgetter("n_fresh", "n_stale", "n_lost")
+_MAX_AGE_GET = attrgetter("max_age")
+
+
+def _int_array(rows: Iterable[tuple[int, ...]], shape: tuple[int, ...]) -> np.ndarray:
+    """The int64 array of the given shape from its rows of ints, in order (np.fromiter on the flattened
+    rows: the values of np.array(list(rows), dtype=np.int64).reshape(shape), without a tuple per row)."""
+    return np.fromiter(chain.from_iterable(rows), dtype=np.int64, count=math.prod(shape)).reshape(shape)
 
 
 def _loop(K: int, plant, laws: FleetLaws, obstacles, rng, nh, progress, vel=None):
@@ -214,7 +238,7 @@ def _loop_comms(K: int, plant, laws: FleetLaws, comms: FleetComms, obstacles, rn
         if k == K:
             break
         obst = obstacles if vel is None else fleet.obstacle_positions(obstacles, vel, plant.time(k))  # §17
-        qs = step_fleet_comms(k, xs, vg, laws, comms, obst, rng, nh, events, state, vel)
+        q_u, q_r = step_fleet_comms(k, xs, vg, laws, comms, obst, rng, nh, events, state, vel)
         g_rows.extend(state.g)
         c_rows.extend(state.c)
         ci_rows.extend(state.ci)
@@ -222,13 +246,16 @@ def _loop_comms(K: int, plant, laws: FleetLaws, comms: FleetComms, obstacles, rn
         f_rows.extend(state.fail)
         if vortex:
             s_rows.extend(state.sigma)
-        plant.advance([q[0] for q in qs], [q[1] for q in qs])
+        plant.advance(q_u, q_r)
         if progress is not None and (k + 1) % every == 0:
             progress(k + 1, K)
     return x_rows, v_rows, g_rows, c_rows, ci_rows, s_rows, l_rows, f_rows, events
 
 
 _NO_FAIL = (0, 0, 0)
+#: the guidance command (u_dc, u̇_dc, r_dc, ṙ_dc) of a GuidanceOutput, and the input (Q_u, Q_r) of a ControlOutput
+_CMD_GET = attrgetter("u_dc", "u_dc_dot", "r_dc", "r_dc_dot")
+_Q_GET = attrgetter("Q_u", "Q_r")
 #: the link row of a guidance node stopped from k = 0 (nothing heard, nothing reported)
 _NO_STATUS = LinkStatus(a0=0.0, weights=(), classes=(), ages=(), n_fresh=0, n_stale=0, n_lost=0, max_age=-1,
                         transitions=())
@@ -237,7 +264,7 @@ _NO_STATUS = LinkStatus(a0=0.0, weights=(), classes=(), ages=(), n_fresh=0, n_st
 class _CommsLog:
     """The rows of one step of :func:`step_fleet_comms` (per vessel), and what a stopped node repeats."""
 
-    __slots__ = ("g", "c", "ci", "link", "fail", "sigma", "g_get", "c_get")
+    __slots__ = ("g", "c", "ci", "link", "fail", "sigma", "g_get", "c_get", "ci_get")
 
     def __init__(self, N: int, laws: FleetLaws) -> None:
         self.g: list[tuple] = [(0.0,) * len(_G_FIELDS)] * N  #: guidance row (repeated while the node is stopped)
@@ -248,68 +275,86 @@ class _CommsLog:
         self.sigma: list[tuple] = [(0,) * len(laws.scenario.obstacles)] * N  #: (E4) latch, held while stopped
         self.g_get = attrgetter(*_G_FIELDS)
         self.c_get = attrgetter(*_C_FIELDS)
+        self.ci_get = attrgetter(*_C_INT_FIELDS)
 
 
 def step_fleet_comms(k: int, xs: list, vg: list, laws: FleetLaws, comms: FleetComms,
                      obstacles: list[tuple[float, float]], rng: float | None, neighbor_hand: bool,
                      events: list[Transition], log: _CommsLog,
-                     vel: list[tuple[float, float]] | None = None) -> list[tuple[float, float]]:
+                     vel: list[tuple[float, float]] | None = None) -> tuple[list[float], list[float]]:
     """Spec §8 steps 3-9 and §16 for every vessel at step k: broadcasts offered to the receivers
     (§16.1), guidance with the newest usable ones (§16.2) unless its node is stopped, controller
     with the command hold and the plant's input hold (§16.3). Fills ``log`` with the step's rows;
-    returns the inputs (Q_u, Q_r) the plant applies."""
+    returns the inputs (Q_u, Q_r) the plant applies, one list per channel."""
     N = len(xs)
     model = comms.model
-    receivers = comms.receivers
+    offers = comms.offers
+    ell = laws.ell
     bcs: dict[int, Broadcast] = {}
     for j in range(N):
         x, y, psi, _, _, r = xs[j]
-        b = bcs[j + 1] = broadcast(vessel_id=j + 1, k=k, x=x, y=y, psi=psi, r=r, xdot=vg[j][0], ydot=vg[j][1],
-                                   ell=laws.ell[j], neighbor_hand=neighbor_hand)
-        for i in comms.senders_to[j]:
-            receivers[i][j + 1].offer(k, b)
+        vj = vg[j]
+        b = bcs[j + 1] = broadcast(vessel_id=j + 1, k=k, x=x, y=y, psi=psi, r=r, xdot=vj[0], ydot=vj[1],
+                                   ell=ell[j], neighbor_hand=neighbor_hand)
+        for offer in offers[j]:
+            offer(k, b)
     direct = comms.direct
+    takes = comms.takes
     positions = [(s[0], s[1]) for s in xs]
     faults = comms.has_node_faults
-    qs: list[tuple[float, float]] = []
+    vortex = laws.vortex
+    guidance = laws.guidance
+    control = laws.control
+    monitors = comms.monitors
+    hold_cmds = comms.hold_commands
+    input_fns = comms.input_functions
+    log_g, log_c, log_ci, log_link, log_fail = log.g, log.c, log.ci, log.link, log.fail
+    g_get, c_get, ci_get = log.g_get, log.c_get, log.ci_get
+    cmd_get, q_get = _CMD_GET, _Q_GET
+    q_u: list[float] = []
+    q_r: list[float] = []
     for i in range(N):
         vid = i + 1
         x, y, psi, u, v, r = xs[i]
         g_down = faults and model.node_down(vid, "guidance", k)
         if not g_down:
             # ideal links: the step's table (GuidanceLaw.step reads its neighbours' entries only, as in step_fleet)
-            usable = bcs if direct[i] else {j: rc.take(k) for j, rc in receivers[i].items()}
+            usable = bcs if direct[i] else {j: take(k) for j, take in takes[i]}
             others = positions[:i] + positions[i + 1:]
             obst = obstacles
             if rng is not None:
                 others, obst = fleet.in_range(x, y, others, rng), fleet.in_range(x, y, obstacles, rng)
-            extra = {"xdot": vg[i][0], "ydot": vg[i][1]} if laws.vortex else {}  # (E3) own ground velocity
-            if laws.vortex and vel is not None:
-                extra["obstacle_velocities"] = vel  # §17 (E5): the contacts' measured velocities
-            g, st = guidance_step_with_links(laws.guidance[i], comms.monitors[i], k=k, x=x, y=y, psi=psi, v=v,
-                                             usable=usable, others=others, obstacles=obst, **extra)
-            if laws.vortex:
+            if vortex:  # (E3) own ground velocity; §17 (E5): the contacts' measured velocities
+                extra = {"xdot": vg[i][0], "ydot": vg[i][1]}
+                if vel is not None:
+                    extra["obstacle_velocities"] = vel
+                g, st = guidance_step_with_links(guidance[i], monitors[i], k=k, x=x, y=y, psi=psi, v=v,
+                                                 usable=usable, others=others, obstacles=obst, **extra)
                 log.sigma[i] = g.sigma
+            else:
+                g, st = guidance_step_with_links(guidance[i], monitors[i], k=k, x=x, y=y, psi=psi, v=v,
+                                                 usable=usable, others=others, obstacles=obst)
             if st.transitions:
                 events.extend(st.transitions)
-            log.link[i] = st  # LinkStatus; (fresh, stale, lost, largest age) taken at the end
-            cmd = (g.u_dc, g.u_dc_dot, g.r_dc, g.r_dc_dot)
-            log.g[i] = log.g_get(g)
+            log_link[i] = st  # LinkStatus; (fresh, stale, lost, largest age) taken at the end
+            cmd = cmd_get(g)
+            log_g[i] = g_get(g)
         else:  # stopped: its last command is logged again (what a lockstep node re-sends)
             cmd = None
         if not (faults and model.node_down(vid, "controller", k)):
-            (u_dc, u_dc_dot, r_dc, r_dc_dot), cstate = comms.holds[i].command(k, cmd)
-            c = laws.control[i].step(k=k, u=u, v=v, r=r, u_dc=u_dc, u_dc_dot=u_dc_dot, r_dc=r_dc,
-                                     r_dc_dot=r_dc_dot)
-            q, istate = comms.inputs[i].input(k, (c.Q_u, c.Q_r))
-            log.c[i] = log.c_get(c)
-            log.ci[i] = (c.n_u, c.n_r)
+            (u_dc, u_dc_dot, r_dc, r_dc_dot), cstate = hold_cmds[i](k, cmd)
+            c = control[i].step(k=k, u=u, v=v, r=r, u_dc=u_dc, u_dc_dot=u_dc_dot, r_dc=r_dc,
+                                r_dc_dot=r_dc_dot)
+            q, istate = input_fns[i](k, q_get(c))
+            log_c[i] = c_get(c)
+            log_ci[i] = ci_get(c)
         else:  # controller stopped: its last outputs are logged again (what a lockstep node re-sends)
             cstate = -1
-            q, istate = comms.inputs[i].input(k, None)
-        log.fail[i] = _NO_FAIL if not (g_down or cstate or istate) else (int(g_down), cstate, istate)
-        qs.append(q)
-    return qs
+            q, istate = input_fns[i](k, None)
+        log_fail[i] = _NO_FAIL if not (g_down or cstate or istate) else (int(g_down), cstate, istate)
+        q_u.append(q[0])
+        q_r.append(q[1])
+    return q_u, q_r
 
 
 def true_dynamics(states: np.ndarray, hulls) -> np.ndarray:
