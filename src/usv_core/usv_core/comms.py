@@ -153,6 +153,10 @@ class LinkModel:
                 return True
         return False
 
+    def has_node_fault(self, vessel: int, node: str) -> bool:
+        """§16.3: the ``node`` of ``vessel`` has a scheduled stop (if not, :meth:`node_down` is False at every k)."""
+        return bool(self._down.get((vessel, node)))
+
     def fault_intervals(self) -> list[tuple[float, float, str]]:
         """Every outage and node fault as (t0, t1, label), for reports and figures."""
         out: list[tuple[float, float, str]] = []

@@ -243,8 +243,10 @@ def guidance_step_with_links(
     else:
         dt = law.params.dt_ctrl
         ids = monitor.neighbor_ids
-        nb = {j: dead_reckon(b, k - b.k, dt) for j, b, w in zip(ids, map(usable.get, ids), status.weights)
-              if w > 0.0 and b is not None}
+        nb = {}  # a loop: no comprehension frame per step
+        for j, b, w in zip(ids, map(usable.get, ids), status.weights):
+            if w > 0.0 and b is not None:
+                nb[j] = dead_reckon(b, k - b.k, dt)
     if law_kwargs:
         g = law.step(k=k, x=x, y=y, psi=psi, v=v, neighbors=nb, others=others, obstacles=obstacles,
                      **law_kwargs)  # type: ignore[arg-type]

@@ -86,6 +86,8 @@ class FleetComms:
     direct: list[bool] = field(init=False)
     offers: list[tuple[Callable[[int, Broadcast], None], ...]] = field(init=False)
     takes: list[tuple[tuple[int, Callable[[int], Broadcast | None]], ...]] = field(init=False)
+    guidance_faults: list[bool] = field(init=False)
+    controller_faults: list[bool] = field(init=False)
     hold_commands: list[Callable] = field(init=False)
     input_functions: list[Callable] = field(init=False)
 
@@ -115,6 +117,9 @@ class FleetComms:
         self.offers = [tuple(self.receivers[i][j + 1].offer for i in self.senders_to[j]) for j in range(sc.N)]
         #: [i]: (j, take method) of every receiver of vessel i, in neighbour order
         self.takes = [tuple((j, rc.take) for j, rc in self.receivers[i].items()) for i in range(sc.N)]
+        #: [i]: vessel i has a scheduled stop of its guidance / controller node (else node_down is False at every k)
+        self.guidance_faults = [m.has_node_fault(i + 1, "guidance") for i in range(sc.N)]
+        self.controller_faults = [m.has_node_fault(i + 1, "controller") for i in range(sc.N)]
         self.hold_commands = [h.command for h in self.holds]  #: [i]: CommandHold.command of vessel i
         self.input_functions = [h.input for h in self.inputs]  #: [i]: InputHold.input of vessel i
 
@@ -301,7 +306,7 @@ def step_fleet_comms(k: int, xs: list, vg: list, laws: FleetLaws, comms: FleetCo
     direct = comms.direct
     takes = comms.takes
     positions = [(s[0], s[1]) for s in xs]
-    faults = comms.has_node_faults
+    g_faulty, c_faulty = comms.guidance_faults, comms.controller_faults
     vortex = laws.vortex
     guidance = laws.guidance
     control = laws.control
@@ -316,10 +321,15 @@ def step_fleet_comms(k: int, xs: list, vg: list, laws: FleetLaws, comms: FleetCo
     for i in range(N):
         vid = i + 1
         x, y, psi, u, v, r = xs[i]
-        g_down = faults and model.node_down(vid, "guidance", k)
+        g_down = g_faulty[i] and model.node_down(vid, "guidance", k)
         if not g_down:
             # ideal links: the step's table (GuidanceLaw.step reads its neighbours' entries only, as in step_fleet)
-            usable = bcs if direct[i] else {j: take(k) for j, take in takes[i]}
+            if direct[i]:
+                usable = bcs
+            else:  # the newest usable broadcast of each neighbour (a loop: no comprehension frame per vessel)
+                usable = {}
+                for j, take in takes[i]:
+                    usable[j] = take(k)
             others = positions[:i] + positions[i + 1:]
             obst = obstacles
             if rng is not None:
@@ -341,7 +351,7 @@ def step_fleet_comms(k: int, xs: list, vg: list, laws: FleetLaws, comms: FleetCo
             log_g[i] = g_get(g)
         else:  # stopped: its last command is logged again (what a lockstep node re-sends)
             cmd = None
-        if not (faults and model.node_down(vid, "controller", k)):
+        if not (c_faulty[i] and model.node_down(vid, "controller", k)):
             (u_dc, u_dc_dot, r_dc, r_dc_dot), cstate = hold_cmds[i](k, cmd)
             c = control[i].step(k=k, u=u, v=v, r=r, u_dc=u_dc, u_dc_dot=u_dc_dot, r_dc=r_dc,
                                 r_dc_dot=r_dc_dot)
