@@ -18,6 +18,7 @@ import re
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -166,6 +167,39 @@ def test_step_timeout_reaches_the_nodes(tmp_path, ros_env):
     assert why, stderr
     s = json.loads((out / "run.json").read_text())
     assert s["exit_code"] == 3 and s["steps_done"] < 6000  # (the monitor may not have matched /clock: 0)
+
+
+def test_stopped_plant_fails_the_lockstep_run(tmp_path, ros_env):
+    """The plant stopped (SIGSTOP) in the middle of the run: the run ends, failed, naming the cause.
+    Stopped between two steps, no node has begun a step, so none times out: `usvf run` fails (exit 1)
+    after three step timeouts without a step, naming the stopped process (it used to wait forever).
+    Stopped while it published a step, a node waiting for the rest of it reports first (FATAL, exit 3)."""
+    out = tmp_path / "run"
+    proc = usvf(["run", "default", "--set", "sim.T=60.0", "--set", "metrics.ss_window=1.0", "--out", str(out),
+                 "--no-figures", "--isolation", "process", "--step-timeout", "2"], ros_env)
+    victim = None
+    try:
+        wait_stepping(out, proc)
+        time.sleep(1.0)
+        victim = next(c for c in children(out) if c["name"] == "plant")
+        os.kill(victim["pid"], signal.SIGSTOP)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if victim is not None:
+            try:
+                os.kill(victim["pid"], signal.SIGCONT)
+            except ProcessLookupError:
+                pass
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode in (1, 3), stdout + stderr
+    if proc.returncode == 1:
+        assert re.search(r"no lockstep step for \d+ s \(> 6 s\) after k = \d+", stderr), stderr
+        assert "stopped: plant_node" in stderr, stderr
+    else:
+        assert re.search(r"step_timeout: waited [0-9.]+ s \(> 2 s\) at step \d+", stderr), stderr
+    s = json.loads((out / "run.json").read_text())
+    assert s["exit_code"] == proc.returncode and s["steps_done"] < 6000
 
 
 # ---- odometry and display topics of the plant --------------------------------------------------------

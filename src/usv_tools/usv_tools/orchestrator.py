@@ -200,6 +200,23 @@ class RunResult:
     metrics: dict | None = None
 
 
+def _stopped(c: Child) -> bool:
+    """The child is alive and stopped (state T or t in /proc: SIGSTOP, a tracer)."""
+    if c.proc is None or c.returncode is not None:
+        return False
+    try:
+        stat = Path(f"/proc/{c.proc.pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat[stat.rindex(")") + 2:][:1] in ("T", "t")
+
+
+def lockstep_no_step_timeout(step_timeout: float | None) -> float:
+    """Seconds without a new lockstep step after which ``usvf run`` fails: three node step timeouts
+    (default 30 s each), so that a node's own FATAL always comes first."""
+    return 3.0 * (step_timeout if step_timeout is not None else 30.0)
+
+
 class Monitor:
     """The orchestrator's own node: /usvf/events and /clock (progress)."""
 
@@ -538,9 +555,22 @@ class Orchestrator:
             n_warned = n_info = 0
             stalled: set[str] = set()  # nodes the plant reported stalled and not yet recovered
             self._cpu_steps0 = None
+            # lockstep watchdog: every node times out on a step it has begun, but a process that is alive
+            # and not scheduled (SIGSTOP, a debugger) starts no step: no progress this long is a failure
+            no_step_s = lockstep_no_step_timeout(self.step_timeout)
+            k_seen, t_step = -1, time.monotonic()
             while True:
                 spin(0.05)
                 now = time.monotonic()
+                if mon.k != k_seen:
+                    k_seen, t_step = mon.k, now
+                elif (self.mode == proto.LOCKSTEP and mon.t_first_clock is not None and mon.done is None
+                      and not finished and now - t_step > no_step_s):
+                    code = EXIT_FAILED
+                    failure = (f"no lockstep step for {now - t_step:.0f} s (> {no_step_s:g} s) after k = {mon.k}, "
+                               "yet no process ended: one is alive but not running; stopped: "
+                               + (", ".join(c.label for c in self.children if _stopped(c)) or "none seen"))
+                    break
                 if self._cpu_steps0 is None and mon.t_first_clock is not None:
                     self._cpu_steps0 = self._cpu_so_far(c0)  # the start-up's CPU, left out of cpu_steps_per_step_ms
                 if disk_full:
