@@ -140,16 +140,17 @@ def _stamps(bagdir: Path, topic: str) -> list[tuple[int, int]]:
 
 
 # ---- --step-timeout end to end ------------------------------------------------------------------
-@pytest.mark.slow
-def test_step_timeout_reaches_the_nodes(tmp_path, ros_env):
-    """A vessel host stopped (SIGSTOP) in the middle of the run: FATAL after --step-timeout 2 s."""
+def _run_and_stop(tmp_path: Path, ros_env: dict, isolation: str, victim_name: str, settle: float = 0.0):
+    """A 60 s lockstep run (--step-timeout 2) whose child ``victim_name`` is stopped (SIGSTOP) once it
+    steps: (process, stdout, stderr, out dir); the victim is continued and the run killed if left over."""
     out = tmp_path / "run"
     proc = usvf(["run", "default", "--set", "sim.T=60.0", "--set", "metrics.ss_window=1.0", "--out", str(out),
-                 "--no-figures", "--isolation", "vessel", "--step-timeout", "2"], ros_env)
+                 "--no-figures", "--isolation", isolation, "--step-timeout", "2"], ros_env)
     victim = None
     try:
         wait_stepping(out, proc)
-        victim = next(c for c in children(out) if c["name"] == "usv3_host")
+        time.sleep(settle)
+        victim = next(c for c in children(out) if c["name"] == victim_name)
         os.kill(victim["pid"], signal.SIGSTOP)
         stdout, stderr = proc.communicate(timeout=120)
     finally:
@@ -160,6 +161,13 @@ def test_step_timeout_reaches_the_nodes(tmp_path, ros_env):
                 pass
         if proc.poll() is None:
             proc.kill()
+    return proc, stdout, stderr, out
+
+
+@pytest.mark.slow
+def test_step_timeout_reaches_the_nodes(tmp_path, ros_env):
+    """A vessel host stopped (SIGSTOP) in the middle of the run: FATAL after --step-timeout 2 s."""
+    proc, stdout, stderr, out = _run_and_stop(tmp_path, ros_env, "vessel", "usv3_host")
     assert proc.returncode == 3, stdout + stderr
     # whichever node waits first for what vessel 3 no longer sends (the plant for its input, a
     # listener for its broadcast, or a node downstream of that) reports, with the 2 s it was given
@@ -174,24 +182,7 @@ def test_stopped_plant_fails_the_lockstep_run(tmp_path, ros_env):
     Stopped between two steps, no node has begun a step, so none times out: `usvf run` fails (exit 1)
     after three step timeouts without a step, naming the stopped process (it used to wait forever).
     Stopped while it published a step, a node waiting for the rest of it reports first (FATAL, exit 3)."""
-    out = tmp_path / "run"
-    proc = usvf(["run", "default", "--set", "sim.T=60.0", "--set", "metrics.ss_window=1.0", "--out", str(out),
-                 "--no-figures", "--isolation", "process", "--step-timeout", "2"], ros_env)
-    victim = None
-    try:
-        wait_stepping(out, proc)
-        time.sleep(1.0)
-        victim = next(c for c in children(out) if c["name"] == "plant")
-        os.kill(victim["pid"], signal.SIGSTOP)
-        stdout, stderr = proc.communicate(timeout=120)
-    finally:
-        if victim is not None:
-            try:
-                os.kill(victim["pid"], signal.SIGCONT)
-            except ProcessLookupError:
-                pass
-        if proc.poll() is None:
-            proc.kill()
+    proc, stdout, stderr, out = _run_and_stop(tmp_path, ros_env, "process", "plant", settle=1.0)
     assert proc.returncode in (1, 3), stdout + stderr
     if proc.returncode == 1:
         assert re.search(r"no lockstep step for \d+ s \(> 6 s\) after k = \d+", stderr), stderr
