@@ -75,13 +75,17 @@ def _env() -> dict[str, str]:
     return env
 
 
-def _pytest(args: list[str], env: dict[str, str]) -> tuple[int, float, str]:
+def _pytest(args: list[str], env: dict[str, str], log: Path) -> tuple[int, float, str]:
+    """pytest of ``args``: (exit code, seconds, the failures and the summary line); its whole output in ``log``."""
     t0 = time.monotonic()
     r = subprocess.run([str(PY), "-m", "pytest", "-q", "-rf", *args], cwd=ROOT, env=env,
                        capture_output=True, text=True)
+    log.parent.mkdir(parents=True, exist_ok=True)
+    log.write_text(r.stdout + r.stderr)
     lines = [ln for ln in r.stdout.splitlines() if ln.strip()]
     failed = [ln for ln in lines if ln.startswith(("FAILED", "ERROR"))]
-    return r.returncode, time.monotonic() - t0, "; ".join(failed + lines[-1:]) if lines else r.stderr[-500:]
+    detail = "; ".join(failed + lines[-1:]) if lines else r.stderr[-500:]
+    return r.returncode, time.monotonic() - t0, detail + (f" (output: {log})" if r.returncode else "")
 
 
 def _realtime(env: dict[str, str], out: Path) -> tuple[int, float, dict]:
@@ -103,6 +107,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--realtime-repeat", type=int, default=10, help="repetitions of the realtime command")
     ap.add_argument("--only-sensitive", action="store_true", help="skip the single pass over DDS_TESTS")
     ap.add_argument("--json", type=Path, help="write the results here")
+    ap.add_argument("--logs", type=Path, default=Path(tempfile.gettempdir()) / "usvf-load-harness",
+                    help="each pytest part's full output goes here (default: %(default)s)")
     a = ap.parse_args(argv)
     env = _env()
     busy = [multiprocessing.Process(target=_busy, daemon=True) for _ in range(max(0, a.busy))]
@@ -120,10 +126,10 @@ def main(argv: list[str] | None = None) -> int:
         if not a.only_sensitive:
             files = [f for f in DDS_TESTS if (ROOT / f.split('::')[0]).exists()]
             # (the 16-line ablation and the setup.sh re-run start no DDS process: not here)
-            rc, dt, last = _pytest([*files, "-k", "not ablation_verdicts and not setup_sh"], env)
+            rc, dt, last = _pytest([*files, "-k", "not ablation_verdicts and not setup_sh"], env, a.logs / "dds.log")
             report({"what": "DDS tests (one pass, slow included)", "ok": rc == 0, "seconds": dt, "detail": last})
         for n in range(a.repeat):
-            rc, dt, last = _pytest(list(SENSITIVE), env)
+            rc, dt, last = _pytest(list(SENSITIVE), env, a.logs / f"sensitive-{n + 1}.log")
             report({"what": f"sensitive tests, repetition {n + 1}", "ok": rc == 0, "seconds": dt, "detail": last})
         with tempfile.TemporaryDirectory(prefix="usvf-load-") as tmp:
             for n in range(a.realtime_repeat):
