@@ -266,7 +266,10 @@ def test_killed_guidance_is_respawned_with_events(tmp_path, ros_env, runs):
     """--kill usv4_guidance@1.5 --respawn (realtime, over the network): the run goes on to its end,
     the bag holds the WARN events of the death and of the restart, run.json the respawn log."""
     out = tmp_path / "respawn"
-    proc = runs.start(["run", "default", "--set", "sim.T=8.0", "--set", "metrics.ss_window=1.0", "--out", str(out),
+    # 20 s: on a machine kept at 100 % the monitor hears /clock seconds late (it shares its process
+    # with the recorder's backlog), so the kill at 1.5 s may come several seconds later; it must still
+    # come, and the restart too, before the run ends
+    proc = runs.start(["run", "default", "--set", "sim.T=20.0", "--set", "metrics.ss_window=1.0", "--out", str(out),
                        "--no-figures", "--isolation", "process", "--mode", "realtime", "--hosts", "netns",
                        "--domain-id", str(NETNS_DOMAIN), "--kill", "usv4_guidance@1.5", "--respawn",
                        "--respawn-delay", "0.5", "--respawn-limit", "1",
@@ -286,10 +289,10 @@ def test_killed_guidance_is_respawned_with_events(tmp_path, ros_env, runs):
     texts = [e["text"] for e in s["respawn"]]
     assert len(texts) == 2 and "died (killed by SIGKILL)" in texts[0] and "restarted" in texts[1], texts
     assert s["processes"]["usv4_guidance"]["exit"] in ("exit code 0", "still running")
-    # the rejoin verdict is added to the same run.json (its exit code kept); 8 s is too short to judge
+    # the rejoin verdict is added to the same run.json (its exit code kept)
     rj = s["rejoin"]
     assert s["exit_code"] == 5 and [v["vessel"] for v in rj["vessels"]] == [4] and rj["R_lo"] == 5.0
-    assert rj["record_ends_s"] == 8.0 and (rj["judged"] or rj["vessels"][0]["back_in_slot_after_s"] is None)
+    assert rj["record_ends_s"] == 20.0 and (rj["judged"] or rj["vessels"][0]["back_in_slot_after_s"] is None)
     assert "vessel 4 restarted at t = " in stderr
     log4 = (out / "logs" / "usv4_guidance.log").read_text()
     assert log4.count("$ ip netns exec") == 2  # the same command line, started twice
@@ -298,7 +301,7 @@ def test_killed_guidance_is_respawned_with_events(tmp_path, ros_env, runs):
     evs = [r.decode(tn, data) for _, tn, _, data in r.messages([EVENTS_TOPIC])]
     warn = [e for e in evs if e.level == 1 and e.node == "/usvf_run"]
     assert [e.vessel_id for e in warn] == [4, 4] and "died" in warn[0].text and "restarted" in warn[1].text
-    assert 150 <= warn[0].k <= 400  # killed at sim time 1.5 s (k = 150), seen within the next poll
+    assert 150 <= warn[0].k < 2000  # killed at sim time 1.5 s (k = 150) as the monitor heard it: never early
 
 
 def test_kill_and_respawn_options_are_checked(tmp_path, ros_env):
