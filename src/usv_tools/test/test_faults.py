@@ -9,7 +9,7 @@ import pytest
 
 from usv_core.scenario import ScenarioError
 from usv_tools.cli import main
-from usv_tools.faults import DEFAULT_CASES, case_scenarios, evaluate_case, load_cases, markdown
+from usv_tools.faults import DEFAULT_CASES, case_scenarios, evaluate_case, load_cases, markdown, plot_case
 from usv_tools.metrics import hold_start
 
 
@@ -106,3 +106,16 @@ def test_degraded_realtime_case_is_reported_not_judged() -> None:
              "checks": {"pairs": {"pass": True, "value": 6.0, "target": ">= 5.0"}}}]
     md = markdown(rows, "default", " (realtime)")
     assert "| NOT JUDGED (realtime run degraded) |" in md and "0/0 cases pass; not judged (realtime run degraded): outage3." in md
+
+
+def test_case_plot_of_records_of_different_lengths(tmp_path) -> None:
+    """Realtime: the case's record (incomplete bag) and the ideal one may differ in length: the plot
+    draws each on its own time axis (was a matplotlib shape error that ended `usvf faults`)."""
+    import base64
+    from usv_core.scenario import load_scenario
+    sc = load_scenario("default")
+
+    def run(n: int) -> dict:
+        return {"t": np.arange(n) * 0.01, "X": np.ones((n, 5, 6)), "p0": np.zeros((n, 2)), "pd": np.zeros((n, 5, 2))}
+    png = plot_case("outage3", sc, run(3501), run(3643), [(8.0, 13.0, "outage")], tmp_path / "f.png")
+    assert base64.b64decode(png)[:8] == b"\x89PNG\r\n\x1a\n" and (tmp_path / "f.png").stat().st_size > 1000

@@ -366,7 +366,7 @@ def run_faults(scenario: str, out: Path, *, cases_file: Path | None = None, mode
         ts = _load_ts(dirs[n])
         ev = evaluate_case(c, scs[n], metrics[n], ts, ref_X)
         rows.append(_row(n, scs[n], metrics[n], ev, os.path.relpath(dirs[n], out)))
-        plots[n] = _plot_case(n, scs[n], ts, ideal_ts, rows[-1]["faults"], dirs[n] / "faults.png")
+        plots[n] = plot_case(n, scs[n], ts, ideal_ts, rows[-1]["faults"], dirs[n] / "faults.png")
     how = "" if mode == "sim" else f" ({mode}, {isolation} isolation, {hosts} hosts)"
     write_text(out / "faults.json", json.dumps({"scenario": scs[IDEAL].name, "mode": mode, "isolation": isolation,
                                                 "hosts": hosts, "cases": rows}, indent=2, allow_nan=False) + "\n")
@@ -426,15 +426,15 @@ def markdown(rows: Sequence[dict], name: str, how: str = "") -> str:
     return "\n".join(lines) + "\n"
 
 
-def _plot_case(name: str, sc: Any, ts: dict, ideal: dict, faults: list, path: Path) -> str:
+def plot_case(name: str, sc: Any, ts: dict, ideal: dict, faults: list, path: Path) -> str:
     """Error norms, min pair and obstacle distance vs time (ideal run dashed), fault intervals shaded: PNG, base64."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    t = ts["t"]
     fig, ax = plt.subplots(1, 2, figsize=(11, 3.4))
     for run, style in ((ideal, ":"), (ts, "-")):
+        t = run["t"][:len(run["X"])]  # each run on its own time axis (an incomplete record is shorter)
         P = run["X"][:, :, :2]
         e = np.linalg.norm(P - run["p0"][:, None, :] - run["pd"], axis=2)
         for i in range(e.shape[1]):
