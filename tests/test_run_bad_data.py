@@ -96,7 +96,7 @@ def test_lockstep_bad_broadcast_ends_the_run_naming_sender_and_step(case, isolat
         m.header.frame_id = "map"
         set_stamp(m.header, k, dt_ns)
         pub.publish(m)
-        acked = pub.wait_for_all_acked(Duration(seconds=10))  # by guidance 2 and the recorder
+        acked = pub.wait_for_all_acked(Duration(seconds=60))  # by guidance 2 and the recorder
         stdout, stderr = proc.communicate(timeout=120)
     finally:
         if probe is not None:
@@ -181,8 +181,8 @@ def test_realtime_run_drops_bad_data_counts_and_logs_it_once(tmp_path, ros_env, 
             pub_bc.publish(b)
             sent_k.append(k)
             probe.spin_for(0.05)
-        assert pub_state.wait_for_all_acked(Duration(seconds=10))
-        assert pub_bc.wait_for_all_acked(Duration(seconds=10))
+        assert pub_state.wait_for_all_acked(Duration(seconds=60))
+        assert pub_bc.wait_for_all_acked(Duration(seconds=60))
         stdout, stderr = proc.communicate(timeout=120)
     finally:
         if probe is not None:

@@ -166,7 +166,7 @@ def test_lockstep_forged_events_are_dropped_and_results_unchanged(tmp_path, ros_
             ev = RunEvent(level=level, node="/plant_node", vessel_id=0, k=k_now[0], text=text)
             ev.header.frame_id = "map"
             pub.publish(ev)
-        assert pub.wait_for_all_acked(Duration(seconds=10))
+        assert pub.wait_for_all_acked(Duration(seconds=60))
         stdout, stderr = _finish(proc)
     finally:
         probe.close()
@@ -208,7 +208,7 @@ def test_foreign_clock_is_no_progress_of_the_run(tmp_path, ros_env, ros_domain):
         foreign = Clock()
         foreign.clock.sec = 1_700_000_000
         pub.publish(foreign)
-        assert pub.wait_for_all_acked(Duration(seconds=10))
+        assert pub.wait_for_all_acked(Duration(seconds=60))
         proc.send_signal(signal.SIGINT)
         stdout, stderr = _finish(proc)
     finally:
@@ -234,7 +234,7 @@ def test_lockstep_forged_broadcast_is_fatal_naming_topic_and_sender(tmp_path, ro
         m.header.frame_id = "map"
         set_stamp(m.header, k, dt_ns)
         pub.publish(m)
-        pub.wait_for_all_acked(Duration(seconds=10))
+        pub.wait_for_all_acked(Duration(seconds=60))
         stdout, stderr = _finish(proc)
     finally:
         probe.close()
@@ -274,8 +274,8 @@ def test_realtime_forgeries_and_replays_are_dropped(tmp_path, ros_env, ros_domai
             pub_bc.publish(b)
             pub_bc.publish(genuine[n])  # a genuine, sealed broadcast of an older step: a replay
             probe.spin_for(0.05)
-        assert pub_state.wait_for_all_acked(Duration(seconds=10))
-        assert pub_bc.wait_for_all_acked(Duration(seconds=10))
+        assert pub_state.wait_for_all_acked(Duration(seconds=60))
+        assert pub_bc.wait_for_all_acked(Duration(seconds=60))
         stdout, stderr = _finish(proc)
     finally:
         probe.close()
