@@ -144,7 +144,15 @@ def test_nft_ruleset_of_total_loss_is_valid():
         assert r.returncode == 0, r.stderr
 
 
+def _others_can_reach(path: Path) -> bool:
+    """Every directory above ``path`` lets other users through (o+x): uid 65534 can run what is there."""
+    return all(os.stat(p).st_mode & 0o001 for p in path.resolve().parents)
+
+
 @pytest.mark.skipif(os.geteuid() != 0, reason="drops root privileges itself")
+@pytest.mark.skipif(not _others_can_reach(VENV_BIN / "usvf"),
+                    reason=f"a directory above {VENV_BIN} is closed to other users (e.g. a mktemp -d checkout, "
+                           "mode 0700): uid 65534 cannot run usvf")
 def test_without_root_the_error_names_what_is_missing(tmp_path):
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "HOME": str(tmp_path)}
     out = tmp_path / "run"

@@ -509,6 +509,10 @@ class Replayer:
             if next_tick <= limit:  # skipped ticks: continue on the grid after ``limit``
                 next_tick = t0 + ((limit - t0) // period + 1) * period
 
+        # every pass starts its clock at t0 (with --loop the time goes back to it), however late the
+        # pass begins: the tick at t0 is never coalesced away
+        self._publish_clock(t0)
+        last_clock, next_tick = t0, t0 + period
         for t, topic, data in plan.messages:
             ticks_before(t, inclusive=False)
             self._sleep_until(wall_of(t))
