@@ -274,9 +274,8 @@ def test_killed_guidance_is_respawned_with_events(tmp_path, ros_env, runs):
     """--kill usv4_guidance@1.5 --respawn (realtime, over the network): the run goes on to its end,
     the bag holds the WARN events of the death and of the restart, run.json the respawn log."""
     out = tmp_path / "respawn"
-    # 20 s: on a machine kept at 100 % the monitor hears /clock seconds late (it shares its process
-    # with the recorder's backlog), so the kill at 1.5 s may come several seconds later; it must still
-    # come, and the restart too, before the run ends
+    # 20 s: room for the restart and the rejoin judgement even on a machine kept at 100 %, where the
+    # kill comes a little late (the monitor hears /clock best effort, polled every 0.2 s)
     proc = runs.start(["run", "default", "--set", "sim.T=20.0", "--set", "metrics.ss_window=1.0", "--out", str(out),
                        "--no-figures", "--isolation", "process", "--mode", "realtime", "--hosts", "netns",
                        "--domain-id", str(NETNS_DOMAIN), "--kill", "usv4_guidance@1.5", "--respawn",

@@ -19,7 +19,7 @@ __all__ = [
     "FLEET_NS", "join", "parent_namespace", "vessel_rel",
     "ns", "state_topic", "odom_topic", "path_topic", "contacts_topic", "broadcast_topic",
     "command_topic", "input_topic", "diagnostics_topic",
-    "QosSpec", "data_qos", "RADIOS", "broadcast_qos", "latched_qos", "event_qos", "clock_qos", "ExitCode",
+    "QosSpec", "data_qos", "RADIOS", "broadcast_qos", "latched_qos", "event_qos", "clock_qos", "progress_qos", "ExitCode",
 ]
 
 #: Modes of the system (docs/PROTOCOL.md).
@@ -175,6 +175,13 @@ def clock_qos() -> QosSpec:
     """/clock: reliable, deep history (the recorder may lag RECORDER_WINDOW steps); compatible with
     rclpy's best-effort TimeSource subscription."""
     return QosSpec(depth=DATA_DEPTH)
+
+
+def progress_qos() -> QosSpec:
+    """A reader of /clock for progress only (``usvf run``'s monitor): best effort, shallow. It wants
+    the latest step, not every one; a reliable reader that missed a sample on a starved machine holds
+    the later ones back until it is repaired (seen over ``--hosts netns`` at 100 % load: k stuck at 0)."""
+    return QosSpec(depth=10, reliable=False)
 
 
 # ---- exit codes --------------------------------------------------------------------------------------

@@ -46,6 +46,11 @@ def latched_qos() -> QoSProfile:
     return qos_profile(proto.latched_qos())
 
 
+def progress_qos() -> QoSProfile:
+    """rclpy profile of :func:`usv_core.protocol.progress_qos`."""
+    return qos_profile(proto.progress_qos())
+
+
 def event_qos() -> QoSProfile:
     """rclpy profile of :func:`usv_core.protocol.event_qos`."""
     return qos_profile(proto.event_qos())

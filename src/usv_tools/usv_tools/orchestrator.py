@@ -238,7 +238,7 @@ class Monitor:
         self.warns: list[Any] = []
         self.n_events = 0
         self.node.create_subscription(RunEvent, proto.EVENTS, self._on_event, rc.event_qos())
-        self.node.create_subscription(Clock, proto.CLOCK, self._on_clock, rc.clock_qos())
+        self.node.create_subscription(Clock, proto.CLOCK, self._on_clock, rc.progress_qos())
 
     def publisher(self) -> Callable[[int, int, str], None]:
         """A function publishing a WARN RunEvent (vessel, k, text) from this node (--respawn)."""
