@@ -558,17 +558,15 @@ class Orchestrator:
             # lockstep watchdog: every node times out on a step it has begun, but a process that is alive
             # and not scheduled (SIGSTOP, a debugger) starts no step: no progress this long is a failure
             no_step_s = lockstep_no_step_timeout(self.step_timeout)
-            k_seen, t_step = -1, time.monotonic()
             while True:
                 spin(0.05)
                 now = time.monotonic()
-                if mon.k != k_seen:
-                    k_seen, t_step = mon.k, now
-                elif (self.mode == proto.LOCKSTEP and mon.t_first_clock is not None and mon.done is None
-                      and not finished and now - t_step > no_step_s):
+                # (lockstep: one /clock per step, so the last one heard is the last step's time)
+                if (self.mode == proto.LOCKSTEP and mon.t_last_clock is not None and mon.done is None
+                        and not finished and now - mon.t_last_clock > no_step_s):
                     code = EXIT_FAILED
-                    failure = (f"no lockstep step for {now - t_step:.0f} s (> {no_step_s:g} s) after k = {mon.k}, "
-                               "yet no process ended: one is alive but not running; stopped: "
+                    failure = (f"no lockstep step for {now - mon.t_last_clock:.0f} s (> {no_step_s:g} s) "
+                               f"after k = {mon.k}, yet no process ended: one is alive but not running; stopped: "
                                + (", ".join(c.label for c in self.children if _stopped(c)) or "none seen"))
                     break
                 if self._cpu_steps0 is None and mon.t_first_clock is not None:
